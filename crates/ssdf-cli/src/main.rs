@@ -1,0 +1,33 @@
+//! `ssdf` — safe motion planning under sensing uncertainty (command line).
+//!
+//! This binary only parses arguments and formats output; the work lives in the library crates.
+
+mod robot_cmd;
+
+use clap::{Parser, Subcommand};
+
+/// ssdf: stochastic implicit neural signed distance functions for safe motion planning.
+#[derive(Parser)]
+#[command(name = "ssdf", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect a robot model: joints, planning group, geometry, FK and link distances.
+    #[command(subcommand)]
+    Robot(robot_cmd::RobotCommand),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Robot(cmd) => robot_cmd::run(cmd),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
