@@ -96,13 +96,15 @@ impl RobotModel {
                 urdf_rs::JointType::Continuous => JointKind::Continuous,
                 urdf_rs::JointType::Prismatic => JointKind::Prismatic,
                 urdf_rs::JointType::Fixed => JointKind::Fixed,
-                ref other => return Err(RobotError::Tree {
-                    source_name: source_name.to_string(),
-                    message: format!(
+                ref other => {
+                    return Err(RobotError::Tree {
+                        source_name: source_name.to_string(),
+                        message: format!(
                         "joint '{}' has unsupported type {other:?} (supported: revolute, continuous, prismatic, fixed)",
                         j.name
                     ),
-                }),
+                    })
+                }
             };
             let limits = match kind {
                 JointKind::Revolute | JointKind::Prismatic => {
