@@ -1,6 +1,15 @@
 //! End-to-end tests of `ssdf robot ...`: the JSON contracts and the error behaviour on bad input
 //! (one clear line on stderr, non-zero exit, no panic).
 
+/// Prints a skip reason straight to stderr (bypassing the test harness's output capture, so it
+/// shows in CI logs).
+macro_rules! skip_note {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
@@ -26,7 +35,7 @@ fn shared_fetch() -> Option<PathBuf> {
     if p.is_file() {
         Some(p)
     } else {
-        eprintln!("SKIP: ../shared/robots/fetch/fetch.urdf absent (the project's shared data folder)");
+        skip_note!("SKIP: ../shared/robots/fetch/fetch.urdf absent (the project's shared data folder)");
         None
     }
 }

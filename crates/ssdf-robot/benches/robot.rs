@@ -6,6 +6,15 @@
 
 #![allow(missing_docs)]
 
+/// Prints a skip reason straight to stderr (bypassing the test harness's output capture, so it
+/// shows in CI logs).
+macro_rules! skip_note {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -19,7 +28,7 @@ use ssdf_robot::{Matrix6xX, Point3, RobotModel, UrdfOptions};
 fn mesh_fetch() -> Option<RobotModel> {
     let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/robots/fetch/fetch.urdf");
     if !urdf.is_file() {
-        eprintln!("SKIP mesh-Fetch benchmarks: {} not found (needs ../shared)", urdf.display());
+        skip_note!("SKIP mesh-Fetch benchmarks: {} not found (needs ../shared)", urdf.display());
         return None;
     }
     let m =

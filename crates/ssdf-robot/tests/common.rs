@@ -1,6 +1,15 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+/// Prints a skip reason straight to stderr (bypassing the test harness's output capture, so it
+/// shows in CI logs).
+macro_rules! skip_note {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 use std::path::PathBuf;
 
 /// The shared folder beside the repository (`../shared`), if present.
@@ -17,12 +26,12 @@ pub fn shared_fetch_urdf(test: &str) -> Option<PathBuf> {
             if p.is_file() {
                 Some(p)
             } else {
-                eprintln!("SKIP {test}: {} not found", p.display());
+                skip_note!("SKIP {test}: {} not found", p.display());
                 None
             }
         }
         None => {
-            eprintln!("SKIP {test}: ../shared (the project's shared data folder) is absent");
+            skip_note!("SKIP {test}: ../shared (the project's shared data folder) is absent");
             None
         }
     }
