@@ -2,7 +2,10 @@
 //!
 //! This binary only parses arguments and formats output; the work lives in the library crates.
 
+mod dataset_cmd;
+mod model_cmd;
 mod robot_cmd;
+mod train_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -19,12 +22,22 @@ enum Command {
     /// Inspect a robot model: joints, planning group, geometry, FK and link distances.
     #[command(subcommand)]
     Robot(robot_cmd::RobotCommand),
+    /// Generate training data for the stochastic SDF (the paper's sizes by default).
+    Dataset(dataset_cmd::DatasetArgs),
+    /// Train the stochastic SDF on a dataset (negative ELBO, Adam), checkpointing every epoch.
+    Train(train_cmd::TrainArgs),
+    /// Query or evaluate a trained stochastic SDF.
+    #[command(subcommand)]
+    Model(model_cmd::ModelCommand),
 }
 
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Robot(cmd) => robot_cmd::run(cmd),
+        Command::Dataset(args) => dataset_cmd::run(args),
+        Command::Train(args) => train_cmd::run(args),
+        Command::Model(cmd) => model_cmd::run(cmd),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

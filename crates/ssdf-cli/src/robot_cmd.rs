@@ -117,7 +117,8 @@ struct DistanceJson<'a> {
     distances: Vec<Vec<f64>>,
 }
 
-fn read_points(path: &PathBuf) -> Result<Vec<Point3<f64>>> {
+/// Reads a JSON array of [x, y, z] points.
+pub fn read_points(path: &PathBuf) -> Result<Vec<Point3<f64>>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("--points: cannot read {}", path.display()))?;
     let raw: Vec<Vec<f64>> = serde_json::from_str(&text)
         .with_context(|| format!("--points {}: expected a JSON array of [x, y, z] arrays", path.display()))?;

@@ -5,8 +5,24 @@
 //! distance between x and each of the K distance links, with ∂μ/∂q.
 //!
 //! * [`mlp`] — the network (forward, backward, Adam, forward-mode Jacobian) over `gemm`.
+//! * [`dataset`] — training data generation and its binary file format.
+//! * [`infer`] — [`DistanceModel`] (μ, σ, ∂μ/∂q) and the trained [`NeuralSdf`].
+//! * [`eval`] — the paper's accuracy protocol (random discretised paths).
+//! * [`train`] — the negative-ELBO loss, Adam training, checkpoints (model directories).
 
+pub mod dataset;
+mod error;
+pub mod eval;
+pub mod infer;
 mod linalg;
 pub mod mlp;
+pub mod train;
+mod weights;
 
+pub use dataset::{Dataset, DatasetHeader, DatasetSettings};
+pub use error::ModelError;
+pub use eval::{evaluate, EvalReport, EvalSettings, LinkEval};
+pub use infer::{DistanceEval, DistanceModel, NeuralSdf};
 pub use mlp::{Adam, Cache, Grads, Linear, StochasticSdfNet};
+pub use train::{read_config, EpochReport, LrSchedule, ModelConfig, TrainSettings, Trainer};
+pub use weights::write_atomic;

@@ -11,6 +11,8 @@ use crate::linalg::{matmul, Mat};
 pub const HIDDEN: usize = 256;
 /// Number of hidden layers.
 pub const DEPTH: usize = 4;
+/// Added to the softplus of the std head so σ never reaches 0 (m).
+pub const STD_FLOOR_M: f32 = 1e-4;
 
 /// A fully connected layer, PyTorch `nn.Linear` layout: `weight` is `[out, in]` row-major.
 #[derive(Clone, Debug)]
@@ -91,7 +93,7 @@ pub struct Cache {
     pub mean: Vec<f32>,
     /// Std head pre-activation `[rows, K]`.
     pub std_pre: Vec<f32>,
-    /// Std head output (softplus) `[rows, K]`.
+    /// Std head output (softplus + [`STD_FLOOR_M`]) `[rows, K]`.
     pub std: Vec<f32>,
     tangent: Vec<f32>,
     tangent2: Vec<f32>,
@@ -183,7 +185,7 @@ impl StochasticSdfNet {
         self.mean.forward(&cache.h[DEPTH - 1], rows, &mut cache.mean, threads);
         self.std.forward(&cache.h[DEPTH - 1], rows, &mut cache.std_pre, threads);
         cache.std.clear();
-        cache.std.extend(cache.std_pre.iter().map(|&s| softplus(s)));
+        cache.std.extend(cache.std_pre.iter().map(|&s| softplus(s) + STD_FLOOR_M));
     }
 
     /// Backward pass: given dL/dmean and dL/dstd (each `[rows, K]`) for the last forward pass in

@@ -1,0 +1,90 @@
+//! `ssdf dataset`: generate the stochastic SDF's training data (§V-A).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use ssdf_model::{Dataset, DatasetSettings};
+
+use crate::robot_cmd::RobotArgs;
+
+/// Arguments of `ssdf dataset`. Defaults are the paper's sizes.
+///
+/// Example: ssdf dataset --out data/fetch            (paper sizes, ~2.5 M rows)
+///          ssdf dataset --configs 20 --random 50 --out /tmp/tiny
+#[derive(Args)]
+pub struct DatasetArgs {
+    #[command(flatten)]
+    robot: RobotArgs,
+    /// Output folder; the dataset is written to DIR/dataset.ssdfd (metadata in its header and
+    /// in DIR/dataset.json).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// |Q|: random configurations.
+    #[arg(long, default_value_t = 3000)]
+    configs: usize,
+    /// |P_R|: uniform workspace points per configuration.
+    #[arg(long, default_value_t = 500)]
+    random: usize,
+    /// |P_N|/K: near points per link.
+    #[arg(long, default_value_t = 10)]
+    near: usize,
+    /// |P_I|/K: inside points per link.
+    #[arg(long, default_value_t = 20)]
+    inside: usize,
+    /// |NS|: noisy samples per distance.
+    #[arg(long, default_value_t = 50)]
+    noisy: usize,
+    /// σ of the distance noise (m).
+    #[arg(long, default_value_t = 0.02, allow_hyphen_values = true)]
+    sigma: f64,
+    /// RNG seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// Runs `ssdf dataset`.
+pub fn run(a: DatasetArgs) -> Result<()> {
+    let model = a.robot.load()?;
+    let settings = DatasetSettings {
+        n_configs: a.configs,
+        n_random: a.random,
+        n_near_per_link: a.near,
+        n_inside_per_link: a.inside,
+        n_noisy: a.noisy,
+        sigma_m: a.sigma,
+        seed: a.seed,
+        ..Default::default()
+    };
+    settings.validate()?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
+    let bar = ProgressBar::new(settings.n_configs as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} configurations ({eta} left)")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message("dataset");
+    let t0 = Instant::now();
+    let ds = Dataset::generate(&model, &settings, &|done| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    let path = a.out.join("dataset.ssdfd");
+    ds.write(&path)?;
+    let meta = a.out.join("dataset.json");
+    std::fs::write(&meta, serde_json::to_string_pretty(&ds.header)?)
+        .with_context(|| format!("cannot write {}", meta.display()))?;
+    let h = &ds.header;
+    eprintln!(
+        "wrote {} ({} rows, {} links) in {secs:.1} s ({:.0} rows/s); rows inside some link: {:.1} %; placement shortfall: {}",
+        path.display(),
+        h.n_rows,
+        h.link_names.len(),
+        h.n_rows as f64 / secs,
+        100.0 * h.colliding_row_fraction,
+        h.shortfall
+    );
+    Ok(())
+}

@@ -1,0 +1,93 @@
+//! End-to-end: `ssdf dataset` → `ssdf train` → `ssdf model query|eval` on a tiny set, the JSON
+//! contract of `model query`, and clean errors for corrupt or mismatched inputs.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn ssdf(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ssdf")).args(args).output().expect("run ssdf")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn fails_with(out: &Output, needle: &str) {
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!e.contains("panicked") && e.contains(needle), "stderr: {e}");
+}
+
+#[test]
+fn dataset_train_query_eval_pipeline() {
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-model-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let d = dir.join("data");
+    let m = dir.join("model");
+    let (ds, ms) = (d.to_str().unwrap(), m.to_str().unwrap());
+    ok(&ssdf(&["dataset", "--configs", "12", "--random", "40", "--near", "2", "--inside", "2", "--out", ds]));
+    assert!(d.join("dataset.ssdfd").is_file() && d.join("dataset.json").is_file());
+    ok(&ssdf(&["train", "--data", ds, "--out", ms, "--epochs", "2", "--lr", "1e-3"]));
+    for f in ["model.safetensors", "config.json", "optimizer.safetensors", "train_log.json", "loss.png"] {
+        assert!(m.join(f).is_file(), "{f} missing");
+    }
+    // A second run into the same folder needs --resume.
+    fails_with(&ssdf(&["train", "--data", ds, "--out", ms, "--epochs", "2"]), "--resume");
+    ok(&ssdf(&["train", "--data", ds, "--out", ms, "--epochs", "3", "--resume"]));
+
+    let pts = dir.join("pts.json");
+    std::fs::write(&pts, "[[0.6, 0.0, 0.8], [0.1, 0.2, 1.0]]").unwrap();
+    let q = "0.1,1.32,1.4,-0.2,1.72,0,1.66,0";
+    let v: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
+        "model",
+        "query",
+        "--model",
+        ms,
+        "--q",
+        q,
+        "--points",
+        pts.to_str().unwrap(),
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(v["links"].as_array().unwrap().len(), 11);
+    assert_eq!(v["mean"].as_array().unwrap().len(), 2);
+    assert_eq!(v["std"][1].as_array().unwrap().len(), 11);
+    assert_eq!(v["dmean_dq"][0][3].as_array().unwrap().len(), 8);
+    assert!(v["std"][0].as_array().unwrap().iter().all(|s| s.as_f64().unwrap() > 0.0));
+
+    let out = dir.join("eval");
+    ok(&ssdf(&["model", "eval", "--model", ms, "--paths", "4", "--waypoints", "20", "--out", out.to_str().unwrap()]));
+    assert!(out.join("eval.json").is_file() && out.join("eval.png").is_file());
+
+    // Errors: corrupt dataset, corrupt weights, wrong robot.
+    let bad = dir.join("bad.ssdfd");
+    std::fs::write(&bad, b"SSDFDATA garbage").unwrap();
+    fails_with(
+        &ssdf(&["train", "--data", bad.to_str().unwrap(), "--out", dir.join("m2").to_str().unwrap()]),
+        "bad.ssdfd",
+    );
+    fails_with(
+        &ssdf(&[
+            "model",
+            "query",
+            "--model",
+            ms,
+            "--group",
+            "shoulder_pan_joint,shoulder_lift_joint",
+            "--q",
+            "0,0",
+            "--points",
+            pts.to_str().unwrap(),
+        ]),
+        "trained for robot",
+    );
+    std::fs::write(m.join("model.safetensors"), b"not weights").unwrap();
+    fails_with(
+        &ssdf(&["model", "query", "--model", ms, "--q", q, "--points", pts.to_str().unwrap()]),
+        "model.safetensors",
+    );
+    assert!(!Path::new(&m.join("model.partial")).exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

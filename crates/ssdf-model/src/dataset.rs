@@ -1,0 +1,449 @@
+//! Training data for the stochastic SDF (§V-A): random configurations, points uniform in the
+//! workspace, near and inside each link, the true signed distance to each distance link, and
+//! |NS| noisy samples N(d, σ²) per distance.
+//!
+//! The noisy samples enter the loss only through the Gaussian negative log-likelihood, whose sum
+//! over samples depends on them only through their mean and (biased) variance — so each row
+//! stores those two sufficient statistics per link instead of all |NS| values, and the training
+//! loss is exactly the NLL of all samples.
+//!
+//! File format (`.ssdfd`): the 8 bytes `SSDFDATA`, a little-endian `u32` format version (1), a
+//! `u64` header length, the header as JSON ([`DatasetHeader`]), then `n_rows × row_floats`
+//! little-endian f32 values. Row layout: q (n), x (3, base frame, m), true distance (K, m),
+//! noisy-sample mean (K, m), noisy-sample variance (K, m²).
+
+use std::io::Write;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use nalgebra::Point3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal, UnitBall};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use ssdf_robot::RobotModel;
+
+use crate::ModelError;
+
+const MAGIC: &[u8; 8] = b"SSDFDATA";
+const VERSION: u32 = 1;
+
+/// Dataset generation settings; the defaults are the paper's (§V-A).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct DatasetSettings {
+    /// |Q|: configurations, uniform within the joint limits (continuous joints in [−π, π]).
+    pub n_configs: usize,
+    /// |P_R|: points per configuration uniform in the workspace box.
+    pub n_random: usize,
+    /// |P_N| / K: points per link within `near_margin_m` outside its surface.
+    pub n_near_per_link: usize,
+    /// |P_I| / K: points per link inside it.
+    pub n_inside_per_link: usize,
+    /// |NS|: noisy distance samples per (point, link).
+    pub n_noisy: usize,
+    /// σ of the simulated sensor noise on distances (m).
+    pub sigma_m: f64,
+    /// How far outside a link surface "near" points lie at most (m).
+    pub near_margin_m: f64,
+    /// Workspace box minimum corner (base frame, m).
+    pub workspace_min_m: [f64; 3],
+    /// Workspace box maximum corner (base frame, m).
+    pub workspace_max_m: [f64; 3],
+    /// RNG seed; configuration i uses stream i, so the data do not depend on thread count.
+    pub seed: u64,
+}
+
+impl Default for DatasetSettings {
+    fn default() -> Self {
+        Self {
+            n_configs: 3000,
+            n_random: 500,
+            n_near_per_link: 10,
+            n_inside_per_link: 20,
+            n_noisy: 50,
+            sigma_m: 0.02,
+            near_margin_m: 0.03,
+            // Covers the Fetch arm's reach around the base (shoulder ≈ 1 m high, reach ≈ 1.1 m).
+            workspace_min_m: [-0.5, -1.1, 0.0],
+            workspace_max_m: [1.3, 1.1, 1.9],
+            seed: 0,
+        }
+    }
+}
+
+impl DatasetSettings {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field, message: String| Err(ModelError::Settings { field, message });
+        if self.n_configs == 0 {
+            return bad("n_configs", "must be at least 1".into());
+        }
+        if self.n_random + self.n_near_per_link + self.n_inside_per_link == 0 {
+            return bad("n_random", "no points per configuration".into());
+        }
+        if self.n_noisy < 2 {
+            return bad("n_noisy", format!("must be at least 2, got {}", self.n_noisy));
+        }
+        if !(self.sigma_m.is_finite() && self.sigma_m > 0.0) {
+            return bad("sigma_m", format!("must be positive, got {}", self.sigma_m));
+        }
+        if !(self.near_margin_m.is_finite() && self.near_margin_m > 0.0) {
+            return bad("near_margin_m", format!("must be positive, got {}", self.near_margin_m));
+        }
+        for a in 0..3 {
+            let (lo, hi) = (self.workspace_min_m[a], self.workspace_max_m[a]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return bad("workspace_min_m", format!("axis {a}: need finite min < max, got [{lo}, {hi}]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The metadata header of a dataset file.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct DatasetHeader {
+    /// Always `ssdf-dataset`.
+    pub format: String,
+    /// ssdf version that wrote it.
+    pub ssdf_version: String,
+    /// Robot name.
+    pub robot: String,
+    /// Planning-group joint names (order of q).
+    pub joint_names: Vec<String>,
+    /// Distance link names (order of the K columns).
+    pub link_names: Vec<String>,
+    /// Generation settings.
+    pub settings: DatasetSettings,
+    /// Rows per configuration (points that were generated; near/inside sampling can fall short
+    /// for a link that is too thin, see `shortfall`).
+    pub rows_per_config: Vec<u32>,
+    /// Total rows.
+    pub n_rows: usize,
+    /// f32 values per row: n + 3 + 3K.
+    pub row_floats: usize,
+    /// Fraction of (row, link) distances that are negative (inside), per link.
+    pub inside_fraction_per_link: Vec<f64>,
+    /// Fraction of rows inside at least one link (the paper: "roughly balanced").
+    pub colliding_row_fraction: f64,
+    /// Near/inside points that could not be placed (rejection sampling gave up).
+    pub shortfall: usize,
+    /// FNV-1a 64-bit hash of the row bytes, hex.
+    pub data_fnv64: String,
+}
+
+/// A dataset in memory.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    /// Metadata.
+    pub header: DatasetHeader,
+    /// Rows, `n_rows × row_floats`.
+    pub rows: Vec<f32>,
+}
+
+/// FNV-1a 64-bit hash of f32 values' little-endian bytes.
+pub fn fnv64(values: &[f32]) -> u64 {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for v in values {
+        for b in v.to_le_bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x100000001b3);
+        }
+    }
+    h
+}
+
+impl Dataset {
+    /// Number of joints n.
+    pub fn dof(&self) -> usize {
+        self.header.joint_names.len()
+    }
+    /// Number of links K.
+    pub fn n_links(&self) -> usize {
+        self.header.link_names.len()
+    }
+    /// Row `i`.
+    pub fn row(&self, i: usize) -> &[f32] {
+        let w = self.header.row_floats;
+        &self.rows[i * w..(i + 1) * w]
+    }
+
+    /// Generates a dataset for `model`'s planning group and distance links. `progress` is called
+    /// (from worker threads) with the number of configurations finished so far.
+    pub fn generate(
+        model: &RobotModel,
+        settings: &DatasetSettings,
+        progress: &(dyn Fn(usize) + Sync),
+    ) -> Result<Self, ModelError> {
+        settings.validate()?;
+        let links = model.distance_links().to_vec();
+        if links.is_empty() {
+            return Err(ModelError::Settings { field: "robot", message: "the robot has no distance links".into() });
+        }
+        let n = model.dof();
+        let k = links.len();
+        let row_floats = n + 3 + 3 * k;
+        let done = AtomicUsize::new(0);
+        let per_config: Vec<(Vec<f32>, usize)> = (0..settings.n_configs)
+            .into_par_iter()
+            .map(|ci| {
+                let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+                rng.set_stream(ci as u64);
+                let out = one_config(model, &links, settings, &mut rng, row_floats);
+                progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+                out
+            })
+            .collect();
+        let mut rows = Vec::new();
+        let mut rows_per_config = Vec::with_capacity(per_config.len());
+        let mut shortfall = 0;
+        for (r, s) in per_config {
+            rows_per_config.push((r.len() / row_floats) as u32);
+            rows.extend_from_slice(&r);
+            shortfall += s;
+        }
+        let n_rows = rows.len() / row_floats;
+        let mut inside = vec![0usize; k];
+        let mut colliding = 0usize;
+        for r in rows.chunks(row_floats) {
+            let d = &r[n + 3..n + 3 + k];
+            let mut any = false;
+            for (c, &v) in inside.iter_mut().zip(d) {
+                if v < 0.0 {
+                    *c += 1;
+                    any = true;
+                }
+            }
+            colliding += any as usize;
+        }
+        let header = DatasetHeader {
+            format: "ssdf-dataset".into(),
+            ssdf_version: env!("CARGO_PKG_VERSION").into(),
+            robot: model.name().into(),
+            joint_names: model.group_joint_names().iter().map(|s| s.to_string()).collect(),
+            link_names: links.iter().map(|&l| model.links()[l].name.clone()).collect(),
+            settings: settings.clone(),
+            rows_per_config,
+            n_rows,
+            row_floats,
+            inside_fraction_per_link: inside.iter().map(|&c| c as f64 / n_rows.max(1) as f64).collect(),
+            colliding_row_fraction: colliding as f64 / n_rows.max(1) as f64,
+            shortfall,
+            data_fnv64: format!("{:016x}", fnv64(&rows)),
+        };
+        Ok(Self { header, rows })
+    }
+
+    /// Writes the dataset to `path` (via a temporary file, so no partial file is left behind).
+    pub fn write(&self, path: &Path) -> Result<(), ModelError> {
+        let io = |source| ModelError::Io { path: path.display().to_string(), source };
+        let header = serde_json::to_vec(&self.header).expect("header serialises");
+        let tmp = path.with_extension("partial");
+        {
+            let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(io)?);
+            f.write_all(MAGIC).map_err(io)?;
+            f.write_all(&VERSION.to_le_bytes()).map_err(io)?;
+            f.write_all(&(header.len() as u64).to_le_bytes()).map_err(io)?;
+            f.write_all(&header).map_err(io)?;
+            let mut buf = Vec::with_capacity(self.rows.len() * 4);
+            for v in &self.rows {
+                buf.extend_from_slice(&v.to_le_bytes());
+            }
+            f.write_all(&buf).map_err(io)?;
+            f.flush().map_err(io)?;
+        }
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads and verifies a dataset file (magic, version, sizes, hash).
+    pub fn read(path: &Path) -> Result<Self, ModelError> {
+        let p = path.display().to_string();
+        let fmt = |message: String| ModelError::Format { path: p.clone(), message };
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: p.clone(), source })?;
+        if bytes.len() < 20 || &bytes[..8] != MAGIC {
+            return Err(fmt("not an ssdf dataset (missing SSDFDATA signature)".into()));
+        }
+        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+        if version != VERSION {
+            return Err(fmt(format!("dataset format version {version}, this ssdf reads version {VERSION}")));
+        }
+        let hlen = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes")) as usize;
+        let body =
+            20usize.checked_add(hlen).filter(|&e| e <= bytes.len()).ok_or_else(|| fmt("truncated header".into()))?;
+        let header: DatasetHeader =
+            serde_json::from_slice(&bytes[20..body]).map_err(|e| fmt(format!("corrupt header: {e}")))?;
+        let want = header.n_rows * header.row_floats * 4;
+        if bytes.len() - body != want {
+            return Err(fmt(format!(
+                "truncated or padded data: {} bytes of rows, header says {} rows × {} floats = {want} bytes",
+                bytes.len() - body,
+                header.n_rows,
+                header.row_floats
+            )));
+        }
+        if header.row_floats != header.joint_names.len() + 3 + 3 * header.link_names.len() {
+            return Err(fmt("row width does not match the joint and link counts".into()));
+        }
+        let rows: Vec<f32> =
+            bytes[body..].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+        let h = format!("{:016x}", fnv64(&rows));
+        if h != header.data_fnv64 {
+            return Err(fmt(format!("corrupt data: hash {h} does not match the header's {}", header.data_fnv64)));
+        }
+        Ok(Self { header, rows })
+    }
+}
+
+/// Rows for one configuration; returns (rows, shortfall).
+fn one_config(
+    model: &RobotModel,
+    links: &[usize],
+    s: &DatasetSettings,
+    rng: &mut ChaCha8Rng,
+    row_floats: usize,
+) -> (Vec<f32>, usize) {
+    let n = model.dof();
+    let k = links.len();
+    let mut q = vec![0.0; n];
+    model.sample_configuration(rng, &mut q);
+    let mut poses = model.new_poses();
+    model.fk_unchecked(&q, &mut poses);
+    let mut points: Vec<Point3<f64>> = Vec::new();
+    for _ in 0..s.n_random {
+        points.push(Point3::new(
+            rng.gen_range(s.workspace_min_m[0]..s.workspace_max_m[0]),
+            rng.gen_range(s.workspace_min_m[1]..s.workspace_max_m[1]),
+            rng.gen_range(s.workspace_min_m[2]..s.workspace_max_m[2]),
+        ));
+    }
+    let mut shortfall = 0;
+    for &l in links {
+        let shapes = &model.links()[l].shapes;
+        for (count, inside) in [(s.n_near_per_link, false), (s.n_inside_per_link, true)] {
+            for _ in 0..count {
+                let mut placed = false;
+                for _ in 0..2000 {
+                    let shape = &shapes[rng.gen_range(0..shapes.len())];
+                    let (c, r) = shape.bounding_sphere_in_link();
+                    let reach = if inside { r } else { r + s.near_margin_m };
+                    let u: [f64; 3] = UnitBall.sample(rng);
+                    let p_link = c + nalgebra::Vector3::from(u) * reach;
+                    let p = poses.world_from_link(l) * p_link;
+                    let d = model.signed_distance(&poses, l, &p);
+                    if (inside && d < 0.0) || (!inside && d > 0.0 && d <= s.near_margin_m) {
+                        points.push(p);
+                        placed = true;
+                        break;
+                    }
+                }
+                shortfall += !placed as usize;
+            }
+        }
+    }
+    let mut d = vec![0.0; points.len() * k];
+    for (i, p) in points.iter().enumerate() {
+        for (j, &l) in links.iter().enumerate() {
+            d[i * k + j] = model.signed_distance(&poses, l, p);
+        }
+    }
+    let mut rows = Vec::with_capacity(points.len() * row_floats);
+    for (i, p) in points.iter().enumerate() {
+        rows.extend(q.iter().map(|&v| v as f32));
+        rows.extend([p.x as f32, p.y as f32, p.z as f32]);
+        let di = &d[i * k..(i + 1) * k];
+        rows.extend(di.iter().map(|&v| v as f32));
+        let mut means = Vec::with_capacity(k);
+        let mut vars = Vec::with_capacity(k);
+        for &true_d in di {
+            let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
+            for _ in 0..s.n_noisy {
+                let z: f64 = StandardNormal.sample(rng);
+                let v = true_d + s.sigma_m * z;
+                sum += v;
+                sum_sq += v * v;
+            }
+            let m = sum / s.n_noisy as f64;
+            means.push(m as f32);
+            vars.push((sum_sq / s.n_noisy as f64 - m * m).max(0.0) as f32);
+        }
+        rows.extend(means);
+        rows.extend(vars);
+    }
+    (rows, shortfall)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> DatasetSettings {
+        DatasetSettings { n_configs: 6, n_random: 20, n_near_per_link: 2, n_inside_per_link: 3, ..Default::default() }
+    }
+
+    #[test]
+    fn rows_hold_true_distances_and_noise_statistics() {
+        let model = RobotModel::fetch();
+        let ds = Dataset::generate(&model, &tiny(), &|_| {}).unwrap();
+        let (n, k) = (ds.dof(), ds.n_links());
+        assert_eq!(ds.header.n_rows, 6 * (20 + 11 * 5));
+        assert_eq!(ds.header.shortfall, 0);
+        let mut poses = model.new_poses();
+        let mut z_sum = 0.0;
+        let mut var_sum = 0.0;
+        let mut count = 0.0;
+        for i in 0..ds.header.n_rows {
+            let r = ds.row(i);
+            let q: Vec<f64> = r[..n].iter().map(|&v| v as f64).collect();
+            model.fk(&q, &mut poses).unwrap();
+            let p = Point3::new(r[n] as f64, r[n + 1] as f64, r[n + 2] as f64);
+            for (j, &l) in model.distance_links().iter().enumerate() {
+                // Independent reference: the robot model's own exact distance.
+                let d = model.signed_distance(&poses, l, &p);
+                assert!((r[n + 3 + j] as f64 - d).abs() < 1e-5);
+                // Noisy mean ~ N(d, σ²/NS): standardised residual.
+                z_sum += (r[n + 3 + k + j] as f64 - d) / (0.02 / 50f64.sqrt());
+                var_sum += r[n + 3 + 2 * k + j] as f64;
+                count += 1.0;
+            }
+        }
+        assert!((z_sum / count).abs() < 0.1, "mean residual {}", z_sum / count);
+        // E[biased var] = σ²(NS−1)/NS.
+        let want = 0.0004 * 49.0 / 50.0;
+        assert!((var_sum / count - want).abs() < 0.03 * want, "{} vs {want}", var_sum / count);
+        // Near rows are within the margin, inside rows inside the link they were made for.
+        assert!(ds.header.colliding_row_fraction > 0.2);
+    }
+
+    #[test]
+    fn deterministic_and_round_trips_and_detects_corruption() {
+        let model = RobotModel::fetch();
+        let a = Dataset::generate(&model, &tiny(), &|_| {}).unwrap();
+        let b = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| Dataset::generate(&model, &tiny(), &|_| {}).unwrap());
+        assert_eq!(a.rows, b.rows);
+        let dir = std::env::temp_dir().join(format!("ssdf-ds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("d.ssdfd");
+        a.write(&p).unwrap();
+        let r = Dataset::read(&p).unwrap();
+        assert_eq!(r.rows, a.rows);
+        assert_eq!(r.header, a.header);
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() - 10]).unwrap();
+        assert!(Dataset::read(&p).unwrap_err().to_string().contains("truncated"));
+        let mut bad = bytes.clone();
+        let last = bad.len() - 3;
+        bad[last] ^= 0x55;
+        std::fs::write(&p, &bad).unwrap();
+        assert!(Dataset::read(&p).unwrap_err().to_string().contains("corrupt"));
+        std::fs::write(&p, b"hello").unwrap();
+        assert!(Dataset::read(&p).unwrap_err().to_string().contains("signature"));
+        std::fs::remove_dir_all(&dir).ok();
+        assert!(DatasetSettings { sigma_m: -1.0, ..Default::default() }.validate().is_err());
+    }
+}

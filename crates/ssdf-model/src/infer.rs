@@ -1,0 +1,198 @@
+//! Inference: μ, σ and ∂μ/∂q of the trained network for one configuration and many points, or
+//! many configurations and one point (§IV-B uses them in Prob. 2).
+
+use std::path::Path;
+
+use rayon::prelude::*;
+use ssdf_robot::RobotModel;
+
+use crate::mlp::{encode, input_dim, Cache, StochasticSdfNet};
+use crate::train::{read_config, ModelConfig};
+use crate::ModelError;
+
+/// μ, σ and ∂μ/∂q for a batch of (configuration, point) rows, K links each.
+#[derive(Clone, Debug, Default)]
+pub struct DistanceEval {
+    /// Rows evaluated.
+    pub rows: usize,
+    /// Links per row (K).
+    pub n_links: usize,
+    /// Joints (n).
+    pub dof: usize,
+    /// `mean[r·K + k]`: μ_k (m).
+    pub mean: Vec<f64>,
+    /// `std[r·K + k]`: σ_k (m).
+    pub std: Vec<f64>,
+    /// `dmean_dq[(r·K + k)·n + i]`: ∂μ_k/∂q_i (m/rad or m/m).
+    pub dmean_dq: Vec<f64>,
+}
+
+impl DistanceEval {
+    /// μ of row `r`, link `k`.
+    pub fn mean(&self, r: usize, k: usize) -> f64 {
+        self.mean[r * self.n_links + k]
+    }
+    /// σ of row `r`, link `k`.
+    pub fn std(&self, r: usize, k: usize) -> f64 {
+        self.std[r * self.n_links + k]
+    }
+    /// ∂μ/∂q of row `r`, link `k` (n values).
+    pub fn dmean_dq(&self, r: usize, k: usize) -> &[f64] {
+        let i = (r * self.n_links + k) * self.dof;
+        &self.dmean_dq[i..i + self.dof]
+    }
+}
+
+/// A stochastic distance model: what the planner needs, whether it comes from the network or
+/// from an oracle (true geometry with known σ).
+pub trait DistanceModel: Sync {
+    /// Names of the K links, in output order.
+    fn link_names(&self) -> &[String];
+    /// Joints n.
+    fn dof(&self) -> usize;
+    /// Evaluates μ, σ, ∂μ/∂q for configuration `q` (n values) at every point (base frame, m).
+    fn eval_points(&self, q: &[f64], points: &[[f64; 3]], out: &mut DistanceEval) -> Result<(), ModelError>;
+}
+
+/// The trained network with its configuration.
+#[derive(Clone, Debug)]
+pub struct NeuralSdf {
+    /// The network.
+    pub net: StochasticSdfNet,
+    /// Its `config.json`.
+    pub config: ModelConfig,
+}
+
+const CHUNK: usize = 128;
+
+impl NeuralSdf {
+    /// Loads a model directory (`config.json` + `model.safetensors`).
+    pub fn load(dir: &Path) -> Result<Self, ModelError> {
+        let config = read_config(dir)?;
+        let net =
+            StochasticSdfNet::load(&dir.join("model.safetensors"), config.joint_names.len(), config.link_names.len())?;
+        Ok(Self { net, config })
+    }
+
+    /// Checks that the model was trained for this robot: same planning-group joints and the
+    /// model's links are the robot's distance links, in order.
+    pub fn check_robot(&self, robot: &RobotModel) -> Result<(), ModelError> {
+        let joints: Vec<String> = robot.group_joint_names().iter().map(|s| s.to_string()).collect();
+        let links: Vec<String> = robot.distance_links().iter().map(|&l| robot.links()[l].name.clone()).collect();
+        if joints != self.config.joint_names || links != self.config.link_names {
+            return Err(ModelError::Format {
+                path: "model".into(),
+                message: format!(
+                    "trained for robot '{}' with joints [{}] and links [{}], but the robot '{}' has joints [{}] and distance links [{}]",
+                    self.config.robot,
+                    self.config.joint_names.join(", "),
+                    self.config.link_names.join(", "),
+                    robot.name(),
+                    joints.join(", "),
+                    links.join(", ")
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Evaluates rows of (q, x) pairs: `qs` is `[rows, n]`, `points` `[rows]`.
+    pub fn eval_rows(&self, qs: &[f64], points: &[[f64; 3]], out: &mut DistanceEval) -> Result<(), ModelError> {
+        self.eval_rows_opt(qs, points, true, out)
+    }
+
+    /// [`NeuralSdf::eval_rows`], optionally without ∂μ/∂q (8× cheaper; `dmean_dq` left empty).
+    pub fn eval_rows_opt(
+        &self,
+        qs: &[f64],
+        points: &[[f64; 3]],
+        with_jacobian: bool,
+        out: &mut DistanceEval,
+    ) -> Result<(), ModelError> {
+        let n = self.net.n_q;
+        let k = self.net.n_links;
+        let rows = points.len();
+        if qs.len() != rows * n {
+            return Err(ModelError::Settings {
+                field: "q",
+                message: format!("expected {} values, got {}", rows * n, qs.len()),
+            });
+        }
+        if let Some(v) = qs.iter().chain(points.iter().flatten()).find(|v| !v.is_finite()) {
+            return Err(ModelError::Settings { field: "input", message: format!("non-finite value {v}") });
+        }
+        out.rows = rows;
+        out.n_links = k;
+        out.dof = n;
+        out.mean.resize(rows * k, 0.0);
+        out.std.resize(rows * k, 0.0);
+        out.dmean_dq.resize(if with_jacobian { rows * k * n } else { 0 }, 0.0);
+        let d = input_dim(n);
+        let jac_chunk = if with_jacobian { CHUNK * k * n } else { 1 };
+        let mut empty: Vec<f64> = Vec::new();
+        let jac_out: &mut Vec<f64> = if with_jacobian { &mut out.dmean_dq } else { &mut empty };
+        // An empty Jacobian output still needs one (empty) chunk per point chunk to zip with.
+        let n_chunks = rows.div_ceil(CHUNK);
+        if !with_jacobian {
+            jac_out.resize(n_chunks, 0.0);
+        }
+        out.mean
+            .par_chunks_mut(CHUNK * k)
+            .zip(out.std.par_chunks_mut(CHUNK * k))
+            .zip(jac_out.par_chunks_mut(jac_chunk))
+            .zip(points.par_chunks(CHUNK).zip(qs.par_chunks(CHUNK * n)))
+            .for_each_init(
+                || (Cache::default(), Vec::new(), Vec::new(), Vec::new()),
+                |(cache, input, qf, jac), (((mean, std), dq), (pts, qrows))| {
+                    let r = pts.len();
+                    input.resize(r * d, 0.0);
+                    qf.clear();
+                    qf.extend(qrows.iter().map(|&v| v as f32));
+                    for (i, p) in pts.iter().enumerate() {
+                        let x = [p[0] as f32, p[1] as f32, p[2] as f32];
+                        encode(&qf[i * n..(i + 1) * n], &x, &mut input[i * d..(i + 1) * d]);
+                    }
+                    self.net.forward(input, r, cache, 1);
+                    if with_jacobian {
+                        jac.resize(r * k * n, 0.0);
+                        self.net.mean_jacobian_q(qf, cache, jac, 1);
+                        for (o, v) in dq.iter_mut().zip(jac.iter()) {
+                            *o = *v as f64;
+                        }
+                    }
+                    for (o, v) in mean.iter_mut().zip(&cache.mean) {
+                        *o = *v as f64;
+                    }
+                    for (o, v) in std.iter_mut().zip(&cache.std) {
+                        *o = *v as f64;
+                    }
+                },
+            );
+        Ok(())
+    }
+
+    /// Many configurations (`[m, n]`) × one point.
+    pub fn eval_configs(&self, qs: &[f64], point: [f64; 3], out: &mut DistanceEval) -> Result<(), ModelError> {
+        let m = qs.len() / self.net.n_q.max(1);
+        self.eval_rows(qs, &vec![point; m], out)
+    }
+}
+
+impl DistanceModel for NeuralSdf {
+    fn link_names(&self) -> &[String] {
+        &self.config.link_names
+    }
+    fn dof(&self) -> usize {
+        self.net.n_q
+    }
+    fn eval_points(&self, q: &[f64], points: &[[f64; 3]], out: &mut DistanceEval) -> Result<(), ModelError> {
+        if q.len() != self.net.n_q {
+            return Err(ModelError::Settings {
+                field: "q",
+                message: format!("the model has {} joints, got {} values", self.net.n_q, q.len()),
+            });
+        }
+        let qs: Vec<f64> = q.iter().copied().cycle().take(q.len() * points.len()).collect();
+        self.eval_rows(&qs, points, out)
+    }
+}

@@ -1,0 +1,79 @@
+//! End-to-end on a tiny dataset: training lowers the loss and the μ error, the saved model
+//! reloads bit-exactly, inference's ∂μ/∂q matches finite differences of inference itself
+//! through the encoding, and mismatched robots / corrupt files are rejected.
+
+use ssdf_model::{Dataset, DatasetSettings, DistanceEval, DistanceModel, NeuralSdf, TrainSettings, Trainer};
+use ssdf_robot::RobotModel;
+
+fn tiny_dataset() -> Dataset {
+    let s =
+        DatasetSettings { n_configs: 40, n_random: 60, n_near_per_link: 3, n_inside_per_link: 3, ..Default::default() };
+    Dataset::generate(&RobotModel::fetch(), &s, &|_| {}).unwrap()
+}
+
+#[test]
+fn training_reduces_loss_and_model_round_trips() {
+    let ds = tiny_dataset();
+    let dir = std::env::temp_dir().join(format!("ssdf-model-it-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let settings = TrainSettings { epochs: 20, learning_rate: 1e-3, batch_size: 128, ..Default::default() };
+    let mut t = Trainer::new(&ds, &dir.join("d.ssdfd"), settings).unwrap();
+    let (loss0, mae0, _) = t.evaluate(&ds);
+    for _ in 0..20 {
+        t.run_epoch(&ds, &|_, _, _| {});
+    }
+    let (loss1, mae1, _) = t.evaluate(&ds);
+    assert!(loss1 < loss0 - 1.0, "validation loss {loss0} -> {loss1}");
+    assert!(mae1 < 0.6 * mae0, "validation |μ−d| {mae0} -> {mae1}");
+    t.save(&dir).unwrap();
+
+    // Resume continues from the saved state.
+    let mut r = Trainer::resume(&dir, &ds, Some(21)).unwrap();
+    assert_eq!(r.epochs_done(), 20);
+    r.run_epoch(&ds, &|_, _, _| {});
+    assert_eq!(r.epochs_done(), 21);
+
+    let model = NeuralSdf::load(&dir).unwrap();
+    model.check_robot(&RobotModel::fetch()).unwrap();
+    for (a, b) in model.net.layers().iter().zip(t.net.layers()) {
+        assert_eq!(a.weight, b.weight);
+    }
+    // A different planning group is a different robot for the model.
+    let other = RobotModel::fetch().with_group(&["shoulder_pan_joint", "shoulder_lift_joint"]).unwrap();
+    assert!(model.check_robot(&other).unwrap_err().to_string().contains("trained for robot"));
+
+    // ∂μ/∂q against central differences of μ (f32 network: h = 1e-3, tolerance 2e-3 m/rad).
+    let q = [0.1, 1.32, 1.4, -0.2, 1.72, 0.0, 1.66, 0.0];
+    let pts = [[0.6, 0.1, 0.8], [0.2, -0.3, 1.1], [0.05, -0.13, 0.84]];
+    let mut e = DistanceEval::default();
+    model.eval_points(&q, &pts, &mut e).unwrap();
+    for i in 0..8 {
+        let (mut ep, mut em) = (DistanceEval::default(), DistanceEval::default());
+        let mut qp = q;
+        qp[i] += 1e-3;
+        let mut qm = q;
+        qm[i] -= 1e-3;
+        model.eval_points(&qp, &pts, &mut ep).unwrap();
+        model.eval_points(&qm, &pts, &mut em).unwrap();
+        for r in 0..pts.len() {
+            for k in 0..11 {
+                let fd = (ep.mean(r, k) - em.mean(r, k)) / 2e-3;
+                let an = e.dmean_dq(r, k)[i];
+                assert!((fd - an).abs() < 2e-3 + 0.02 * fd.abs(), "row {r} link {k} q{i}: fd {fd} an {an}");
+            }
+        }
+    }
+    // Many configurations × one point agrees with one configuration × many points.
+    let mut e2 = DistanceEval::default();
+    model.eval_configs(&[q, q].concat(), pts[1], &mut e2).unwrap();
+    assert!((e2.mean(1, 4) - e.mean(1, 4)).abs() < 1e-6);
+    assert!(model.eval_points(&q[..7], &pts, &mut e2).is_err());
+
+    // Corrupt weights are rejected with the file named.
+    let w = dir.join("model.safetensors");
+    let bytes = std::fs::read(&w).unwrap();
+    std::fs::write(&w, &bytes[..100]).unwrap();
+    let err = NeuralSdf::load(&dir).unwrap_err().to_string();
+    assert!(err.contains("model.safetensors"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -1,0 +1,184 @@
+//! # ssdf-viz
+//!
+//! PNG figures: line plots with axes, units and legends. The DejaVu Sans font is embedded
+//! (`assets/DejaVuSans.ttf`, licence in `assets/DejaVuSans-LICENSE.txt`), so no system font
+//! libraries are needed. Files are written atomically (temporary file, then rename).
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+/// Errors while drawing or writing a figure.
+#[derive(Debug, thiserror::Error)]
+pub enum VizError {
+    /// Drawing failed.
+    #[error("cannot draw {path}: {message}")]
+    Draw {
+        /// The output file.
+        path: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// Nothing to plot.
+    #[error("nothing to plot in {0}")]
+    Empty(String),
+}
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // The embedded font is valid; a failure here would be a build defect.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// One line of a plot.
+#[derive(Clone, Debug)]
+pub struct Series {
+    /// Legend label.
+    pub label: String,
+    /// (x, y) points.
+    pub points: Vec<(f64, f64)>,
+    /// RGB colour.
+    pub color: (u8, u8, u8),
+    /// Dashed (drawn as points) instead of a solid line.
+    pub dashed: bool,
+}
+
+/// One panel: title, axis labels (with units), series, optional log-scale y.
+#[derive(Clone, Debug)]
+pub struct Panel {
+    /// Title.
+    pub title: String,
+    /// x-axis label.
+    pub x_label: String,
+    /// y-axis label.
+    pub y_label: String,
+    /// Lines.
+    pub series: Vec<Series>,
+}
+
+/// Standard colours.
+pub const BLUE: (u8, u8, u8) = (31, 119, 180);
+/// Standard colours.
+pub const ORANGE: (u8, u8, u8) = (255, 127, 14);
+/// Standard colours.
+pub const GREEN: (u8, u8, u8) = (44, 160, 44);
+/// Standard colours.
+pub const RED: (u8, u8, u8) = (214, 39, 40);
+/// Standard colours.
+pub const PURPLE: (u8, u8, u8) = (148, 103, 189);
+
+fn bounds(p: &Panel) -> Option<((f64, f64), (f64, f64))> {
+    let pts = p.series.iter().flat_map(|s| s.points.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let mut any = false;
+    for &(x, y) in pts {
+        any = true;
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !any {
+        return None;
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    let pad = ((y1 - y0) * 0.08).max(1e-9);
+    Some(((x0, x1), (y0 - pad, y1 + pad)))
+}
+
+/// Draws panels in a grid of `cols` columns into a PNG of `width × height` pixels.
+pub fn plot_panels(path: &Path, panels: &[Panel], cols: usize, width: u32, height: u32) -> Result<(), VizError> {
+    register_font();
+    let p = path.display().to_string();
+    let err = |e: String| VizError::Draw { path: p.clone(), message: e };
+    if panels.is_empty() || panels.iter().all(|x| bounds(x).is_none()) {
+        return Err(VizError::Empty(p.clone()));
+    }
+    let tmp = path.with_extension("partial.png");
+    {
+        let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let cols = cols.max(1);
+        let rows = panels.len().div_ceil(cols);
+        let areas = root.split_evenly((rows, cols));
+        for (panel, area) in panels.iter().zip(areas.iter()) {
+            let Some(((x0, x1), (y0, y1))) = bounds(panel) else { continue };
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.title, ("sans-serif", 20))
+                .margin(12)
+                .x_label_area_size(42)
+                .y_label_area_size(64)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|e| err(e.to_string()))?;
+            chart
+                .configure_mesh()
+                .x_desc(&panel.x_label)
+                .y_desc(&panel.y_label)
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 15))
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
+            for s in &panel.series {
+                let c = RGBColor(s.color.0, s.color.1, s.color.2);
+                let pts: Vec<(f64, f64)> =
+                    s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+                let anno = if s.dashed {
+                    chart
+                        .draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 2, c.filled())))
+                        .map_err(|e| err(e.to_string()))?
+                } else {
+                    chart.draw_series(LineSeries::new(pts, c.stroke_width(2))).map_err(|e| err(e.to_string()))?
+                };
+                anno.label(s.label.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_a_non_blank_png() {
+        let dir = std::env::temp_dir().join(format!("ssdf-viz-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.png");
+        let panel = Panel {
+            title: "test".into(),
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
+            series: vec![Series {
+                label: "line".into(),
+                points: (0..50).map(|i| (i as f64, (i as f64 / 5.0).sin())).collect(),
+                color: BLUE,
+                dashed: false,
+            }],
+        };
+        plot_panels(&path, &[panel], 1, 400, 300).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        assert!(bytes.len() > 3000, "suspiciously small PNG: {} bytes", bytes.len());
+        assert!(plot_panels(&dir.join("e.png"), &[], 1, 100, 100).is_err());
+        assert!(!dir.join("e.png").exists());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
