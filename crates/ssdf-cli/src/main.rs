@@ -5,6 +5,7 @@
 mod dataset_cmd;
 mod model_cmd;
 mod robot_cmd;
+mod scene_cmd;
 mod train_cmd;
 
 use clap::{Parser, Subcommand};
@@ -22,6 +23,9 @@ enum Command {
     /// Inspect a robot model: joints, planning group, geometry, FK and link distances.
     #[command(subcommand)]
     Robot(robot_cmd::RobotCommand),
+    /// Generate, import (MotionBenchMaker), check and draw planning problems.
+    #[command(subcommand)]
+    Scene(scene_cmd::SceneCommand),
     /// Generate training data for the stochastic SDF (the paper's sizes by default).
     Dataset(dataset_cmd::DatasetArgs),
     /// Train the stochastic SDF on a dataset (negative ELBO, Adam), checkpointing every epoch.
@@ -35,6 +39,7 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Robot(cmd) => robot_cmd::run(cmd),
+        Command::Scene(cmd) => scene_cmd::run(cmd),
         Command::Dataset(args) => dataset_cmd::run(args),
         Command::Train(args) => train_cmd::run(args),
         Command::Model(cmd) => model_cmd::run(cmd),

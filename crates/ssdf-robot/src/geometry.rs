@@ -188,6 +188,11 @@ impl CollisionShape {
         self.geometry.signed_distance(&p)
     }
 
+    /// The parry shape for intersection tests and its pose in the link frame.
+    pub fn parry_shape(&self) -> (&SharedShape, &Isometry3<f64>) {
+        (&self.parry, &self.link_from_parry)
+    }
+
     /// Centre (link frame) and radius (m) of a sphere bounding this shape.
     pub fn bounding_sphere_in_link(&self) -> (Point3<f64>, f64) {
         (self.bounding_centre_in_link, self.bounding_radius_m)

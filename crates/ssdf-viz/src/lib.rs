@@ -182,3 +182,155 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 }
+
+/// A 2-D shape in a scene view (metres).
+#[derive(Clone, Debug)]
+pub enum Shape2 {
+    /// A circle (a projected sphere).
+    Circle {
+        /// Centre.
+        centre: (f64, f64),
+        /// Radius.
+        radius: f64,
+    },
+    /// A closed polygon (a projected box or cylinder).
+    Polygon(Vec<(f64, f64)>),
+}
+
+/// A group of shapes drawn in one style with one legend entry.
+#[derive(Clone, Debug)]
+pub struct Layer {
+    /// Legend label.
+    pub label: String,
+    /// RGB colour.
+    pub color: (u8, u8, u8),
+    /// Fill opacity (0 = outline only).
+    pub fill_alpha: f64,
+    /// Shapes.
+    pub shapes: Vec<Shape2>,
+}
+
+/// One orthographic view.
+#[derive(Clone, Debug)]
+pub struct View {
+    /// Title.
+    pub title: String,
+    /// Horizontal axis label (with unit).
+    pub x_label: String,
+    /// Vertical axis label.
+    pub y_label: String,
+    /// Layers, drawn in order.
+    pub layers: Vec<Layer>,
+}
+
+/// Draws views side by side with equal axis scales (metres), axes, and legends.
+pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Result<(), VizError> {
+    register_font();
+    let p = path.display().to_string();
+    let err = |e: String| VizError::Draw { path: p.clone(), message: e };
+    if views.is_empty() {
+        return Err(VizError::Empty(p.clone()));
+    }
+    let tmp = path.with_extension("partial.png");
+    {
+        let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let areas = root.split_evenly((1, views.len()));
+        for (view, area) in views.iter().zip(areas.iter()) {
+            let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+            for l in &view.layers {
+                for s in &l.shapes {
+                    let pts: Vec<(f64, f64)> = match s {
+                        Shape2::Circle { centre, radius } => {
+                            vec![(centre.0 - radius, centre.1 - radius), (centre.0 + radius, centre.1 + radius)]
+                        }
+                        Shape2::Polygon(v) => v.clone(),
+                    };
+                    for (x, y) in pts {
+                        x0 = x0.min(x);
+                        x1 = x1.max(x);
+                        y0 = y0.min(y);
+                        y1 = y1.max(y);
+                    }
+                }
+            }
+            if !x0.is_finite() {
+                continue;
+            }
+            // Equal scale: pad the shorter extent (panel aspect ≈ (w/n − 80) : (h − 80)).
+            let (pw, ph) = ((width as f64 / views.len() as f64) - 90.0, height as f64 - 90.0);
+            let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+            let mut hw = 0.5 * (x1 - x0) * 1.05 + 0.05;
+            let mut hh = 0.5 * (y1 - y0) * 1.05 + 0.05;
+            if hw / hh < pw / ph {
+                hw = hh * pw / ph;
+            } else {
+                hh = hw * ph / pw;
+            }
+            let mut chart = ChartBuilder::on(area)
+                .caption(&view.title, ("sans-serif", 20))
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(50)
+                .build_cartesian_2d(cx - hw..cx + hw, cy - hh..cy + hh)
+                .map_err(|e| err(e.to_string()))?;
+            chart
+                .configure_mesh()
+                .x_desc(&view.x_label)
+                .y_desc(&view.y_label)
+                .label_style(("sans-serif", 13))
+                .axis_desc_style(("sans-serif", 14))
+                .light_line_style(WHITE.mix(0.0))
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
+            let px_per_m = pw / (2.0 * hw);
+            for l in &view.layers {
+                let c = RGBColor(l.color.0, l.color.1, l.color.2);
+                let fill = c.mix(l.fill_alpha);
+                let mut first = true;
+                for s in &l.shapes {
+                    let anno = match s {
+                        Shape2::Circle { centre, radius } => {
+                            let r = ((radius * px_per_m).round() as i32).max(1);
+                            let a = if l.fill_alpha > 0.0 {
+                                chart.draw_series(std::iter::once(Circle::new(*centre, r, fill.filled())))
+                            } else {
+                                chart.draw_series(std::iter::once(Circle::new(*centre, r, c.stroke_width(1))))
+                            };
+                            a.map_err(|e| err(e.to_string()))?
+                        }
+                        Shape2::Polygon(v) => {
+                            let mut closed = v.clone();
+                            if let Some(f) = v.first() {
+                                closed.push(*f);
+                            }
+                            if l.fill_alpha > 0.0 {
+                                chart
+                                    .draw_series(std::iter::once(Polygon::new(v.clone(), fill.filled())))
+                                    .map_err(|e| err(e.to_string()))?;
+                            }
+                            chart
+                                .draw_series(std::iter::once(PathElement::new(closed, c.stroke_width(1))))
+                                .map_err(|e| err(e.to_string()))?
+                        }
+                    };
+                    if first {
+                        anno.label(l.label.clone())
+                            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
+                        first = false;
+                    }
+                }
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .position(SeriesLabelPosition::UpperLeft)
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+}

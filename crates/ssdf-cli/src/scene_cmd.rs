@@ -1,0 +1,363 @@
+//! `ssdf scene ...`: generate, import, check and draw problems.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Subcommand;
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Point3;
+use serde::Serialize;
+use ssdf_robot::{LinkPoses, RobotModel};
+use ssdf_scene::{
+    from_mbm, generate, CollisionWorld, Contact, CoveringSettings, GenerateOutcome, GeneratorSettings, Obstacle,
+    Primitive, Problem, StartKind,
+};
+use ssdf_viz::{plot_views, Layer, Shape2, View};
+
+/// `ssdf scene` subcommands.
+#[derive(Subcommand)]
+pub enum SceneCommand {
+    /// Generate tabletop problems with the paper's perturbations (problem i uses seed N + i).
+    ///
+    /// Example: ssdf scene generate --seed 0 --count 50 --out problems/
+    ///          ssdf scene generate --seed 7 --out p7.json
+    Generate {
+        /// Seed of the first problem.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Number of problems (seeds N, N+1, ...).
+        #[arg(long, default_value_t = 1)]
+        count: usize,
+        /// Output: a folder (problem_SEED.json per problem) or, with --count 1, a .json file.
+        #[arg(long, value_name = "DIR|FILE")]
+        out: PathBuf,
+        /// Start from under the table (MotionBenchMaker's table_under_pick) instead of tucked.
+        #[arg(long)]
+        under_table: bool,
+        /// Sensing noise σ of sphere centres (m).
+        #[arg(long, default_value_t = 0.02, allow_hyphen_values = true)]
+        sigma: f64,
+    },
+    /// Turn a MotionBenchMaker scene + request into a problem (objects named table* are
+    /// noise-free, the others are sphere-covered and sensed with noise).
+    ///
+    /// Example: ssdf scene from-mbm --scene scene0001.yaml --request request0001.yaml --out p.json
+    FromMbm {
+        /// MoveIt PlanningScene YAML.
+        #[arg(long, value_name = "FILE")]
+        scene: PathBuf,
+        /// MoveIt MotionPlanRequest YAML.
+        #[arg(long, value_name = "FILE")]
+        request: PathBuf,
+        /// Output problem file.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Sensing noise σ (m).
+        #[arg(long, default_value_t = 0.02, allow_hyphen_values = true)]
+        sigma: f64,
+        /// Seed of the sensing noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Check a problem: start/goal validity, sphere count, clearance to the true geometry.
+    ///
+    /// Example: ssdf scene check p.json --json
+    Check {
+        /// Problem file.
+        file: PathBuf,
+        /// Print JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draw a problem: top and side orthographic views of the table, objects, sensed spheres and
+    /// the robot at start and goal.
+    ///
+    /// Example: ssdf scene render p.json --out p.png
+    Render {
+        /// Problem file.
+        file: PathBuf,
+        /// Output PNG.
+        #[arg(long, value_name = "PNG")]
+        out: PathBuf,
+    },
+}
+
+#[derive(Serialize)]
+struct CheckJson {
+    name: String,
+    start_valid: bool,
+    goal_valid: bool,
+    start_contact: Option<String>,
+    goal_contact: Option<String>,
+    sensed_spheres: usize,
+    sigma_m: f64,
+    start_clearance_true_m: f64,
+    goal_clearance_true_m: f64,
+}
+
+fn describe(c: &Contact, robot: &RobotModel, p: &Problem) -> String {
+    let link = |l: usize| robot.links()[l].name.clone();
+    match *c {
+        Contact::Obstacle { link: l, obstacle } => format!("{} touches {}", link(l), p.noise_free[obstacle].name),
+        Contact::Sphere { link: l, sphere } => {
+            format!("{} touches sensed sphere {sphere} ({})", link(l), p.sensed_spheres[sphere].object)
+        }
+        Contact::SelfCollision { a, b } => format!("{} touches {}", link(a), link(b)),
+    }
+}
+
+/// Loads a problem and its robot, checking one against the other.
+pub fn load_problem(path: &Path) -> Result<(Problem, RobotModel)> {
+    let p = Problem::read(path)?;
+    let robot = p.robot.load().with_context(|| format!("{}: robot", path.display()))?;
+    p.validate_for(&robot, &path.display().to_string())?;
+    Ok((p, robot))
+}
+
+/// Runs a `scene` subcommand.
+pub fn run(cmd: SceneCommand) -> Result<()> {
+    match cmd {
+        SceneCommand::Generate { seed, count, out, under_table, sigma } => {
+            if count == 0 {
+                bail!("--count must be at least 1");
+            }
+            if !(sigma.is_finite() && sigma >= 0.0) {
+                bail!("--sigma must be a non-negative number of metres, got {sigma}");
+            }
+            let robot = RobotModel::fetch();
+            let settings = GeneratorSettings {
+                start: if under_table { StartKind::UnderTable } else { StartKind::Tuck },
+                sigma_m: sigma,
+                ..Default::default()
+            };
+            let single_file = count == 1 && out.extension().is_some_and(|e| e == "json");
+            if !single_file {
+                std::fs::create_dir_all(&out).with_context(|| format!("--out: cannot create {}", out.display()))?;
+            }
+            let bar = ProgressBar::new(count as u64);
+            bar.set_style(
+                ProgressStyle::with_template("problems [{bar:30}] {pos}/{len} ({eta})")
+                    .expect("template")
+                    .progress_chars("=> "),
+            );
+            let t0 = Instant::now();
+            let mut failed = Vec::new();
+            for i in 0..count {
+                let s = seed + i as u64;
+                match generate(&robot, s, &settings) {
+                    GenerateOutcome::Generated(p, _) => {
+                        let path = if single_file { out.clone() } else { out.join(format!("problem_{s:04}.json")) };
+                        p.write(&path)?;
+                    }
+                    GenerateOutcome::Failed { tries, last_reason } => {
+                        failed.push(format!("seed {s}: {tries} tries, {last_reason}"))
+                    }
+                }
+                bar.inc(1);
+            }
+            bar.finish_and_clear();
+            eprintln!(
+                "generated {} of {count} problems in {:.2} s into {}",
+                count - failed.len(),
+                t0.elapsed().as_secs_f64(),
+                out.display()
+            );
+            if !failed.is_empty() {
+                bail!("no valid problem for {} seed(s): {}", failed.len(), failed.join("; "));
+            }
+        }
+        SceneCommand::FromMbm { scene, request, out, sigma, seed } => {
+            let robot = RobotModel::fetch();
+            let p = from_mbm(&robot, &scene, &request, sigma, &CoveringSettings::default(), seed)?;
+            p.validate_for(&robot, &out.display().to_string())?;
+            p.write(&out)?;
+            eprintln!("wrote {} ({} sensed spheres)", out.display(), p.sensed_spheres.len());
+        }
+        SceneCommand::Check { file, json } => {
+            let (p, robot) = load_problem(&file)?;
+            let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
+            let mut poses = robot.new_poses();
+            let mut state = |q: &[f64]| -> (Option<String>, f64) {
+                robot.fk_unchecked(q, &mut poses);
+                let c = world.first_contact(&robot, &poses).map(|c| describe(&c, &robot, &p));
+                (c, CollisionWorld::clearance(&robot, &poses, &p.true_geometry))
+            };
+            let (sc, scl) = state(&p.start);
+            let (gc, gcl) = state(&p.goal);
+            let out = CheckJson {
+                name: p.name.clone(),
+                start_valid: sc.is_none(),
+                goal_valid: gc.is_none(),
+                start_contact: sc,
+                goal_contact: gc,
+                sensed_spheres: p.sensed_spheres.len(),
+                sigma_m: p.sensing.sigma_m(),
+                start_clearance_true_m: scl,
+                goal_clearance_true_m: gcl,
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&out)?);
+            } else {
+                println!("{}: {} sensed spheres (σ = {} m)", out.name, out.sensed_spheres, out.sigma_m);
+                for (what, ok, c, cl) in [
+                    ("start", out.start_valid, &out.start_contact, scl),
+                    ("goal", out.goal_valid, &out.goal_contact, gcl),
+                ] {
+                    println!(
+                        "  {what}: {} (clearance to the true objects {:.3} m)",
+                        if ok { "valid".to_string() } else { format!("IN COLLISION: {}", c.as_deref().unwrap_or("")) },
+                        cl
+                    );
+                }
+            }
+        }
+        SceneCommand::Render { file, out } => {
+            let (p, robot) = load_problem(&file)?;
+            render(&p, &robot, &out)?;
+            eprintln!("wrote {}", out.display());
+        }
+    }
+    Ok(())
+}
+
+/// 2-D convex hull (monotone chain).
+fn hull2(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    pts.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
+    let mut lower: Vec<(f64, f64)> = Vec::new();
+    for &p in &pts {
+        while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0.0 {
+            lower.pop();
+        }
+        lower.push(p);
+    }
+    let mut upper: Vec<(f64, f64)> = Vec::new();
+    for &p in pts.iter().rev() {
+        while upper.len() >= 2 && cross(upper[upper.len() - 2], upper[upper.len() - 1], p) <= 0.0 {
+            upper.pop();
+        }
+        upper.push(p);
+    }
+    lower.pop();
+    upper.pop();
+    lower.extend(upper);
+    lower
+}
+
+/// Points on an obstacle's surface outline (corners of boxes, rims of cylinders), base frame.
+fn outline_points(o: &Obstacle) -> Vec<Point3<f64>> {
+    let iso = o.pose.isometry();
+    let local: Vec<Point3<f64>> = match o.shape {
+        Primitive::Box { size_m } => {
+            let h = [0.5 * size_m[0], 0.5 * size_m[1], 0.5 * size_m[2]];
+            (0..8)
+                .map(|i| {
+                    Point3::new(
+                        if i & 1 == 0 { -h[0] } else { h[0] },
+                        if i & 2 == 0 { -h[1] } else { h[1] },
+                        if i & 4 == 0 { -h[2] } else { h[2] },
+                    )
+                })
+                .collect()
+        }
+        Primitive::Cylinder { radius_m, height_m } => (0..48)
+            .map(|i| {
+                let a = (i % 24) as f64 / 24.0 * std::f64::consts::TAU;
+                Point3::new(
+                    radius_m * a.cos(),
+                    radius_m * a.sin(),
+                    if i < 24 { -0.5 * height_m } else { 0.5 * height_m },
+                )
+            })
+            .collect(),
+        Primitive::Sphere { radius_m } => (0..64)
+            .map(|i| {
+                let a = i as f64 / 64.0 * std::f64::consts::TAU;
+                Point3::new(radius_m * a.cos(), radius_m * a.sin(), 0.0)
+            })
+            .chain((0..64).map(|i| {
+                let a = i as f64 / 64.0 * std::f64::consts::TAU;
+                Point3::new(radius_m * a.cos(), 0.0, radius_m * a.sin())
+            }))
+            .collect(),
+    };
+    local.iter().map(|p| iso * p).collect()
+}
+
+fn robot_circles(robot: &RobotModel, poses: &LinkPoses, axes: (usize, usize)) -> Vec<Shape2> {
+    let mut out = Vec::new();
+    for l in 0..robot.links().len() {
+        let w = poses.world_from_link(l);
+        for s in &robot.links()[l].shapes {
+            let (c, r) = s.bounding_sphere_in_link();
+            let c = w * c;
+            out.push(Shape2::Circle { centre: (c[axes.0], c[axes.1]), radius: r });
+        }
+    }
+    out
+}
+
+/// Draws the top (x–y) and side (x–z) views of a problem.
+pub fn render(p: &Problem, robot: &RobotModel, out: &Path) -> Result<()> {
+    let mut poses_start = robot.new_poses();
+    let mut poses_goal = robot.new_poses();
+    robot.fk(&p.start, &mut poses_start)?;
+    robot.fk(&p.goal, &mut poses_goal)?;
+    let view = |title: &str, axes: (usize, usize), ylab: &str| {
+        let poly =
+            |o: &Obstacle| Shape2::Polygon(hull2(outline_points(o).iter().map(|q| (q[axes.0], q[axes.1])).collect()));
+        View {
+            title: title.into(),
+            x_label: "x (m, robot base frame)".into(),
+            y_label: ylab.into(),
+            layers: vec![
+                Layer {
+                    label: "table (noise-free)".into(),
+                    color: (120, 85, 60),
+                    fill_alpha: 0.25,
+                    shapes: p.noise_free.iter().map(poly).collect(),
+                },
+                Layer {
+                    label: "true objects (hidden from the planner)".into(),
+                    color: (40, 40, 40),
+                    fill_alpha: 0.0,
+                    shapes: p.true_geometry.iter().map(poly).collect(),
+                },
+                Layer {
+                    label: format!(
+                        "sensed spheres ({}, σ = {} cm)",
+                        p.sensed_spheres.len(),
+                        100.0 * p.sensing.sigma_m()
+                    ),
+                    color: (31, 119, 180),
+                    fill_alpha: 0.2,
+                    shapes: p
+                        .sensed_spheres
+                        .iter()
+                        .map(|s| Shape2::Circle { centre: (s.centre[axes.0], s.centre[axes.1]), radius: s.radius_m })
+                        .collect(),
+                },
+                Layer {
+                    label: "robot at start".into(),
+                    color: (44, 160, 44),
+                    fill_alpha: 0.15,
+                    shapes: robot_circles(robot, &poses_start, axes),
+                },
+                Layer {
+                    label: "robot at goal".into(),
+                    color: (214, 39, 40),
+                    fill_alpha: 0.15,
+                    shapes: robot_circles(robot, &poses_goal, axes),
+                },
+            ],
+        }
+    };
+    let views = [view(&format!("{}: top view", p.name), (0, 1), "y (m)"), view("side view", (0, 2), "z (m)")];
+    plot_views(out, &views, 1600, 800)?;
+    Ok(())
+}

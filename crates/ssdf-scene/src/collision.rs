@@ -1,0 +1,306 @@
+//! Collision checking of the robot against noise-free obstacles, a set of (possibly inflated)
+//! spheres, and itself; state and straight-line motion validity.
+//!
+//! Broad phase: every robot shape's bounding sphere is tested against the obstacles' bounding
+//! spheres, and the obstacle spheres sit in a uniform hash grid, so a state check against
+//! ~1000 spheres touches only the few spheres near each robot shape.
+
+use std::collections::HashMap;
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use parry3d_f64::shape::SharedShape;
+use ssdf_robot::{Geometry, LinkPoses, RobotModel};
+
+use crate::primitives::{Obstacle, Primitive};
+
+/// Joint-space resolution of motion checks: a straight segment is checked at states at most this
+/// far apart (Euclidean norm in joint space, rad / m). VAMP uses 32 checks per unit of distance;
+/// 1/32 ≈ 0.031.
+pub const MOTION_RESOLUTION: f64 = 1.0 / 32.0;
+
+const CELL_M: f64 = 0.1;
+
+/// What a state collides with.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Contact {
+    /// A robot link and a noise-free obstacle (index).
+    Obstacle {
+        /// Link index.
+        link: usize,
+        /// Obstacle index.
+        obstacle: usize,
+    },
+    /// A robot link and a sphere (index).
+    Sphere {
+        /// Link index.
+        link: usize,
+        /// Sphere index.
+        sphere: usize,
+    },
+    /// Two robot links.
+    SelfCollision {
+        /// First link.
+        a: usize,
+        /// Second link.
+        b: usize,
+    },
+}
+
+struct ObstacleEntry {
+    obstacle: Obstacle,
+    world_from_obstacle: Isometry3<f64>,
+    parry: SharedShape,
+    world_from_parry: Isometry3<f64>,
+    bound_r: f64,
+}
+
+/// A static world to check robot states against.
+pub struct CollisionWorld {
+    obstacles: Vec<ObstacleEntry>,
+    sphere_centres: Vec<Point3<f64>>,
+    sphere_radii: Vec<f64>,
+    max_sphere_r: f64,
+    grid: HashMap<(i32, i32, i32), Vec<u32>>,
+    /// Whether self-collision is checked.
+    pub check_self: bool,
+}
+
+fn cell(p: f64) -> i32 {
+    (p / CELL_M).floor() as i32
+}
+
+impl CollisionWorld {
+    /// Builds a world from noise-free obstacles and spheres (centre, radius); each sphere radius
+    /// is multiplied by `1 + inflation` (the paper's 0 / 20 / 40 / 60 % baselines).
+    pub fn new(noise_free: &[Obstacle], spheres: &[([f64; 3], f64)], inflation: f64) -> Self {
+        let obstacles = noise_free
+            .iter()
+            .map(|o| {
+                let w = o.pose.isometry();
+                let (parry, local) = match o.shape {
+                    Primitive::Box { size_m } => {
+                        (SharedShape::cuboid(0.5 * size_m[0], 0.5 * size_m[1], 0.5 * size_m[2]), Isometry3::identity())
+                    }
+                    Primitive::Cylinder { radius_m, height_m } => (
+                        SharedShape::cylinder(0.5 * height_m, radius_m),
+                        Isometry3::from_parts(
+                            Translation3::identity(),
+                            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+                        ),
+                    ),
+                    Primitive::Sphere { radius_m } => (SharedShape::ball(radius_m), Isometry3::identity()),
+                };
+                ObstacleEntry {
+                    bound_r: o.shape.bounding_radius(),
+                    world_from_parry: w * local,
+                    world_from_obstacle: w,
+                    obstacle: o.clone(),
+                    parry,
+                }
+            })
+            .collect();
+        let sphere_centres: Vec<Point3<f64>> = spheres.iter().map(|(c, _)| Point3::from(*c)).collect();
+        let sphere_radii: Vec<f64> = spheres.iter().map(|(_, r)| r * (1.0 + inflation)).collect();
+        let mut grid: HashMap<(i32, i32, i32), Vec<u32>> = HashMap::new();
+        for (i, (c, &r)) in sphere_centres.iter().zip(&sphere_radii).enumerate() {
+            for x in cell(c.x - r)..=cell(c.x + r) {
+                for y in cell(c.y - r)..=cell(c.y + r) {
+                    for z in cell(c.z - r)..=cell(c.z + r) {
+                        grid.entry((x, y, z)).or_default().push(i as u32);
+                    }
+                }
+            }
+        }
+        let max_sphere_r = sphere_radii.iter().copied().fold(0.0, f64::max);
+        Self { obstacles, sphere_centres, sphere_radii, max_sphere_r, grid, check_self: true }
+    }
+
+    /// Number of spheres.
+    pub fn sphere_count(&self) -> usize {
+        self.sphere_centres.len()
+    }
+
+    /// The first contact found at `poses`, or `None` if the state is collision-free.
+    pub fn first_contact(&self, robot: &RobotModel, poses: &LinkPoses) -> Option<Contact> {
+        for (l, link) in robot.links().iter().enumerate() {
+            let w = poses.world_from_link(l);
+            for shape in &link.shapes {
+                let (bc, br) = shape.bounding_sphere_in_link();
+                let bc = w * bc;
+                for (oi, o) in self.obstacles.iter().enumerate() {
+                    let reach = br + o.bound_r;
+                    if (bc - Point3::from(o.world_from_obstacle.translation.vector)).norm_squared() > reach * reach {
+                        continue;
+                    }
+                    let hit = match shape.geometry {
+                        Geometry::Sphere { radius_m } => o.obstacle.signed_distance(&bc) <= radius_m,
+                        _ => {
+                            let (ps, lp) = shape.parry_shape();
+                            parry3d_f64::query::intersection_test(
+                                &(w * lp),
+                                ps.as_ref(),
+                                &o.world_from_parry,
+                                o.parry.as_ref(),
+                            )
+                            .unwrap_or(true)
+                        }
+                    };
+                    if hit {
+                        return Some(Contact::Obstacle { link: l, obstacle: oi });
+                    }
+                }
+                if self.sphere_centres.is_empty() {
+                    continue;
+                }
+                let q = br + self.max_sphere_r;
+                for x in cell(bc.x - q)..=cell(bc.x + q) {
+                    for y in cell(bc.y - q)..=cell(bc.y + q) {
+                        for z in cell(bc.z - q)..=cell(bc.z + q) {
+                            let Some(ids) = self.grid.get(&(x, y, z)) else { continue };
+                            for &i in ids {
+                                let (c, r) = (&self.sphere_centres[i as usize], self.sphere_radii[i as usize]);
+                                let reach = br + r;
+                                if (bc - c).norm_squared() > reach * reach {
+                                    continue;
+                                }
+                                let hit = match shape.geometry {
+                                    Geometry::Sphere { .. } => true,
+                                    _ => shape.signed_distance_in_link(&w.inverse_transform_point(c)) <= r,
+                                };
+                                if hit {
+                                    return Some(Contact::Sphere { link: l, sphere: i as usize });
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if self.check_self {
+            for &(a, b) in robot.self_collision_pairs() {
+                if robot.links_intersect(poses, a, b) {
+                    return Some(Contact::SelfCollision { a, b });
+                }
+            }
+        }
+        None
+    }
+
+    /// True if the state at `poses` is collision-free.
+    pub fn state_valid(&self, robot: &RobotModel, poses: &LinkPoses) -> bool {
+        self.first_contact(robot, poses).is_none()
+    }
+
+    /// The same answer as [`CollisionWorld::state_valid`] without any broad phase: every robot
+    /// shape against every obstacle and every sphere (the reference for tests).
+    pub fn state_valid_brute_force(&self, robot: &RobotModel, poses: &LinkPoses) -> bool {
+        for (l, link) in robot.links().iter().enumerate() {
+            let w = poses.world_from_link(l);
+            for shape in &link.shapes {
+                let (ps, lp) = shape.parry_shape();
+                for o in &self.obstacles {
+                    if parry3d_f64::query::intersection_test(
+                        &(w * lp),
+                        ps.as_ref(),
+                        &o.world_from_parry,
+                        o.parry.as_ref(),
+                    )
+                    .unwrap_or(true)
+                    {
+                        return false;
+                    }
+                }
+                for (c, &r) in self.sphere_centres.iter().zip(&self.sphere_radii) {
+                    if let Geometry::Sphere { radius_m } = shape.geometry {
+                        // Closed form for sphere pairs (no bounding test involved).
+                        let centre = w * shape.link_from_shape * Point3::origin();
+                        if (centre - c).norm() <= radius_m + r {
+                            return false;
+                        }
+                        continue;
+                    }
+                    let ball = SharedShape::ball(r);
+                    let at = Isometry3::from_parts(Translation3::from(c.coords), UnitQuaternion::identity());
+                    if parry3d_f64::query::intersection_test(&(w * lp), ps.as_ref(), &at, ball.as_ref()).unwrap_or(true)
+                    {
+                        return false;
+                    }
+                }
+            }
+        }
+        !(self.check_self && robot.self_collision(poses))
+    }
+
+    /// Checks a configuration: within limits and collision-free.
+    pub fn config_valid(&self, robot: &RobotModel, q: &[f64], poses: &mut LinkPoses) -> bool {
+        if !robot.within_limits(q) {
+            return false;
+        }
+        robot.fk_unchecked(q, poses);
+        self.state_valid(robot, poses)
+    }
+
+    /// Checks the straight joint-space segment a → b at [`MOTION_RESOLUTION`] (end points
+    /// included).
+    pub fn motion_valid(&self, robot: &RobotModel, a: &[f64], b: &[f64], poses: &mut LinkPoses) -> bool {
+        let dist = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+        let n = ((dist / MOTION_RESOLUTION).ceil() as usize).max(1);
+        let mut q = vec![0.0; a.len()];
+        // Check the far end first, then bisect-order interior states (fails fast on collisions).
+        let mut order: Vec<usize> = (0..=n).collect();
+        order.sort_by_key(|&i| std::cmp::Reverse(i.trailing_zeros().min(31)));
+        for i in order {
+            let t = i as f64 / n as f64;
+            for ((o, x), y) in q.iter_mut().zip(a).zip(b) {
+                *o = x + t * (y - x);
+            }
+            if !self.config_valid(robot, &q, poses) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Smallest signed distance between the robot's geometry and the given obstacles (m), over
+    /// all links (for reporting clearance to the true geometry).
+    pub fn clearance(robot: &RobotModel, poses: &LinkPoses, obstacles: &[Obstacle]) -> f64 {
+        let mut best = f64::INFINITY;
+        for (l, link) in robot.links().iter().enumerate() {
+            let w = poses.world_from_link(l);
+            for shape in &link.shapes {
+                for o in obstacles {
+                    let d = match shape.geometry {
+                        Geometry::Sphere { radius_m } => {
+                            o.signed_distance(&(w * shape.link_from_shape * Point3::origin())) - radius_m
+                        }
+                        _ => {
+                            let (ps, lp) = shape.parry_shape();
+                            let op = o.pose.isometry();
+                            let (parry, local): (SharedShape, Isometry3<f64>) = match o.shape {
+                                Primitive::Box { size_m } => (
+                                    SharedShape::cuboid(0.5 * size_m[0], 0.5 * size_m[1], 0.5 * size_m[2]),
+                                    Isometry3::identity(),
+                                ),
+                                Primitive::Cylinder { radius_m, height_m } => (
+                                    SharedShape::cylinder(0.5 * height_m, radius_m),
+                                    Isometry3::from_parts(
+                                        Translation3::identity(),
+                                        UnitQuaternion::from_axis_angle(
+                                            &Vector3::x_axis(),
+                                            std::f64::consts::FRAC_PI_2,
+                                        ),
+                                    ),
+                                ),
+                                Primitive::Sphere { radius_m } => (SharedShape::ball(radius_m), Isometry3::identity()),
+                            };
+                            parry3d_f64::query::distance(&(w * lp), ps.as_ref(), &(op * local), parry.as_ref())
+                                .unwrap_or(0.0)
+                        }
+                    };
+                    best = best.min(d);
+                }
+            }
+        }
+        best
+    }
+}

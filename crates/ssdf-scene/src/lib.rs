@@ -1,0 +1,22 @@
+//! # ssdf-scene
+//!
+//! The world the robot plans in (§V-B): obstacles (noise-free ones such as the table, and sensed
+//! ones seen only through noisy spheres), the sensing model, problems and their files, the
+//! MotionBenchMaker loader, collision checking, IK and the tabletop generator.
+
+pub mod collision;
+pub mod covering;
+mod error;
+pub mod generator;
+pub mod ik;
+pub mod mbm;
+pub mod primitives;
+pub mod problem;
+
+pub use collision::{CollisionWorld, Contact, MOTION_RESOLUTION};
+pub use covering::{cover, Covering, CoveringSettings};
+pub use error::SceneError;
+pub use generator::{from_mbm, generate, nominal_scene, sense, GenerateOutcome, GeneratorSettings, StartKind};
+pub use ik::{solve_ik, IkOutcome, IkSettings, IkStatus};
+pub use primitives::{Obstacle, Pose, Primitive};
+pub use problem::{GoalPose, Problem, RobotSpec, SensedSphere, SensingModel};

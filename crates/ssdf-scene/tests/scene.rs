@@ -1,0 +1,193 @@
+//! Scene integration tests: generator ranges and validity, collision checking against a brute
+//! force reference, problem files, and the real MotionBenchMaker problems (needs `../shared`;
+//! skipped with a printed reason when absent).
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use nalgebra::Point3;
+use rand::SeedableRng;
+use ssdf_robot::{fetch::FETCH_ARM_WITH_TORSO, RobotModel, UrdfOptions};
+use ssdf_scene::{
+    from_mbm, generate, nominal_scene, CollisionWorld, CoveringSettings, GenerateOutcome, GeneratorSettings, Problem,
+};
+
+fn note(msg: &str) {
+    let _ = writeln!(std::io::stderr(), "{msg}");
+}
+
+fn shared() -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
+    if p.is_dir() {
+        Some(p)
+    } else {
+        note("SKIP: ../shared (the project's shared data folder) is absent");
+        None
+    }
+}
+
+fn problems(n: u64) -> Vec<Problem> {
+    let robot = RobotModel::fetch();
+    let s = GeneratorSettings::default();
+    (0..n)
+        .map(|seed| match generate(&robot, seed, &s) {
+            GenerateOutcome::Generated(p, _) => *p,
+            GenerateOutcome::Failed { last_reason, .. } => panic!("seed {seed}: {last_reason}"),
+        })
+        .collect()
+}
+
+#[test]
+fn generator_respects_the_paper_perturbations_and_validity() {
+    let t0 = Instant::now();
+    let set = problems(50);
+    note(&format!("generated 50 problems in {:.2} s", t0.elapsed().as_secs_f64()));
+    let robot = RobotModel::fetch();
+    let nominal = nominal_scene();
+    let mut poses = robot.new_poses();
+    let mut spheres = 0;
+    for p in &set {
+        let table_from_base = p.world_from_base.isometry();
+        // Base perturbation: ±10 cm per axis, ±90° yaw (checked on base_from_table = T).
+        let t = table_from_base.inverse();
+        for v in t.translation.vector.iter() {
+            assert!(v.abs() <= 0.1 + 1e-9, "{v}");
+        }
+        let (roll, pitch, yaw) = t.rotation.euler_angles();
+        assert!(roll.abs() < 1e-9 && pitch.abs() < 1e-9 && yaw.abs() <= std::f64::consts::FRAC_PI_2 + 1e-9);
+        // Object perturbations, in the table frame.
+        for o in p.true_geometry.iter().chain(p.noise_free.iter().filter(|o| o.name == "Can1")) {
+            let (nom, _) = nominal.iter().find(|(n, _)| n.name == o.name).unwrap();
+            let in_table = table_from_base * o.pose.isometry();
+            let d = in_table.translation.vector - nalgebra::Vector3::from(nom.pose.position);
+            assert!(d.amax() <= 0.025 + 1e-9, "{} moved {d}", o.name);
+            let (r, pi, y) = in_table.rotation.euler_angles();
+            assert!(r.abs() < 1e-9 && pi.abs() < 1e-9 && y.abs() <= 15f64.to_radians() + 1e-9, "{} yaw {y}", o.name);
+        }
+        // Table is where the nominal table is, in the table frame.
+        let table = table_from_base * p.noise_free[0].pose.isometry();
+        assert!((table.translation.vector - nalgebra::Vector3::new(1.05, 0.0, 0.70)).norm() < 1e-9);
+        // Start and goal valid in the planner's world; goal reaches its pose.
+        let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
+        assert!(world.config_valid(&robot, &p.start, &mut poses));
+        assert!(world.config_valid(&robot, &p.goal, &mut poses));
+        let g = p.goal_pose.as_ref().unwrap();
+        robot.fk(&p.goal, &mut poses).unwrap();
+        let tip = poses.world_from_link(robot.link_index(&g.link).unwrap());
+        let want = g.pose.isometry();
+        assert!((tip.translation.vector - want.translation.vector).norm() <= 1e-4 + 1e-9);
+        assert!(tip.rotation.angle_to(&want.rotation) <= 0.003 + 1e-9);
+        spheres += p.sensed_spheres.len();
+    }
+    note(&format!("mean sensed spheres per problem: {}", spheres / set.len()));
+    // Determinism: problem 7 is the same when generated alone.
+    assert!(problems(8)[7] == set[7], "problem 7 differs when generated alone");
+}
+
+#[test]
+fn collision_checker_agrees_with_brute_force() {
+    let p = &problems(1)[0];
+    let robot = RobotModel::fetch();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut q = vec![0.0; 8];
+    let mut poses = robot.new_poses();
+    for inflation in [0.0, 0.4] {
+        let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), inflation);
+        let (mut free, mut total) = (0, 0);
+        // 2 × 5000 = 10,000 random configurations in all.
+        for _ in 0..5_000 {
+            robot.sample_configuration(&mut rng, &mut q);
+            robot.fk(&q, &mut poses).unwrap();
+            let fast = world.state_valid(&robot, &poses);
+            assert_eq!(fast, world.state_valid_brute_force(&robot, &poses), "q={q:?} inflation {inflation}");
+            free += fast as usize;
+            total += 1;
+        }
+        note(&format!("inflation {inflation}: {free} of {total} random states free"));
+        assert!(free > 500 && free < total - 500);
+    }
+}
+
+#[test]
+fn problem_files_round_trip_and_reject_bad_input() {
+    let p = &problems(1)[0];
+    let dir = std::env::temp_dir().join(format!("ssdf-scene-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("p.json");
+    p.write(&f).unwrap();
+    assert!(&Problem::read(&f).unwrap() == p, "problem file round trip is not lossless");
+    let text = std::fs::read_to_string(&f).unwrap();
+    std::fs::write(&f, &text[..text.len() / 2]).unwrap();
+    let e = Problem::read(&f).unwrap_err().to_string();
+    assert!(e.contains("p.json"), "{e}");
+    let mut bad = p.clone();
+    bad.noise_free[0].shape = ssdf_scene::Primitive::Box { size_m: [1.0, -2.0, 0.04] };
+    bad.write(&f).unwrap();
+    let e = Problem::read(&f).unwrap_err().to_string();
+    assert!(e.contains("table_top") && e.contains("size_m.y"), "{e}");
+    let mut bad = p.clone();
+    bad.start.pop();
+    assert!(bad.validate_for(&RobotModel::fetch(), "x").unwrap_err().to_string().contains("start"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn motionbenchmaker_problems_load() {
+    let Some(shared) = shared() else { return };
+    let builtin = RobotModel::fetch();
+    let urdf = shared.join("robots/fetch/fetch.urdf");
+    let mut mesh = RobotModel::from_urdf_file(&urdf, &UrdfOptions { package_root: Some(shared.join("robots/fetch")) })
+        .unwrap()
+        .with_group(&FETCH_ARM_WITH_TORSO)
+        .unwrap();
+    // As in the requests' start states: fingers open (0.05 m), the rest at 0.
+    mesh.set_held_value("l_gripper_finger_joint", 0.05).unwrap();
+    mesh.set_held_value("r_gripper_finger_joint", 0.05).unwrap();
+    for family in ["table_pick_fetch", "table_under_pick_fetch"] {
+        let dir = shared.join("benchmarks/motionbenchmaker-fetch").join(family);
+        let (mut ok_builtin, mut ok_mesh, mut n) = (0, 0, 0);
+        for i in 1..=50 {
+            let scene = dir.join(format!("scene{i:04}.yaml"));
+            let request = dir.join(format!("request{i:04}.yaml"));
+            let p = from_mbm(&builtin, &scene, &request, 0.02, &CoveringSettings::default(), 0).unwrap();
+            p.validate_for(&builtin, "mbm").unwrap();
+            n += 1;
+            // Validity against the true scene (table + true object shapes as noise-free).
+            let all: Vec<_> = p.noise_free.iter().chain(&p.true_geometry).cloned().collect();
+            let mut world = CollisionWorld::new(&all, &[], 0.0);
+            for (robot, count) in [(&builtin, &mut ok_builtin), (&mesh, &mut ok_mesh)] {
+                // The mesh model's convex-hull torso swallows the tucked arm (see ssdf-robot's
+                // tests), so its self-collision is not meaningful here: environment only.
+                world.check_self = std::ptr::eq(robot, &builtin);
+                let mut poses = robot.new_poses();
+                if world.config_valid(robot, &p.start, &mut poses) && world.config_valid(robot, &p.goal, &mut poses) {
+                    *count += 1;
+                }
+            }
+        }
+        note(&format!("{family}: {n} loaded; collision-free start and goal: built-in {ok_builtin}, mesh {ok_mesh}"));
+        assert_eq!(n, 50);
+        assert!(ok_builtin >= 40, "{family}: only {ok_builtin} valid under the built-in Fetch");
+    }
+    // Malformed input names the file and field.
+    let tmp = std::env::temp_dir().join(format!("ssdf-mbm-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let s = tmp.join("scene.yaml");
+    std::fs::write(&s, "world:\n  collision_objects:\n    - id: X\n      primitives:\n        - type: box\n          dimensions: [0.1, -0.2, 0.3]\n      primitive_poses:\n        - position: [0, 0, 0]\n          orientation: [0, 0, 0, 1]\n").unwrap();
+    let e = ssdf_scene::mbm::read_scene(&s).unwrap_err().to_string();
+    assert!(e.contains("scene.yaml") && e.contains("'X'") && e.contains("size_m.y"), "{e}");
+    std::fs::write(&s, "world: [unclosed").unwrap();
+    assert!(ssdf_scene::mbm::read_scene(&s).unwrap_err().to_string().contains("scene.yaml"));
+    let r = tmp.join("request.yaml");
+    let text =
+        std::fs::read_to_string(shared.join("benchmarks/motionbenchmaker-fetch/table_pick_fetch/request0001.yaml"))
+            .unwrap()
+            .replace("joint_name: elbow_flex_joint", "joint_name: elbow_bend_joint");
+    assert!(text.contains("elbow_bend_joint"));
+    std::fs::write(&r, text).unwrap();
+    let e = ssdf_scene::mbm::read_request(&r, &builtin).unwrap_err().to_string();
+    assert!(e.contains("request.yaml") && e.contains("elbow_bend_joint"), "{e}");
+    let _ = Point3::<f64>::origin();
+    std::fs::remove_dir_all(&tmp).ok();
+}
