@@ -2,10 +2,8 @@
 //! spheres, and itself; state and straight-line motion validity.
 //!
 //! Broad phase: every robot shape's bounding sphere is tested against the obstacles' bounding
-//! spheres, and the obstacle spheres sit in a uniform hash grid, so a state check against
+//! spheres, and the obstacle spheres sit in a dense uniform grid (10 cm cells), so a state check against
 //! ~1000 spheres touches only the few spheres near each robot shape.
-
-use std::collections::HashMap;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::shape::SharedShape;
@@ -59,14 +57,78 @@ pub struct CollisionWorld {
     obstacles: Vec<ObstacleEntry>,
     sphere_centres: Vec<Point3<f64>>,
     sphere_radii: Vec<f64>,
-    max_sphere_r: f64,
-    grid: HashMap<(i32, i32, i32), Vec<u32>>,
+    grid: DenseGrid,
     /// Whether self-collision is checked.
     pub check_self: bool,
 }
 
 fn cell(p: f64) -> i32 {
     (p / CELL_M).floor() as i32
+}
+
+/// A dense uniform grid of sphere indices over the spheres' bounding box.
+struct DenseGrid {
+    lo: [i32; 3],
+    dims: [i32; 3],
+    cells: Vec<Vec<u32>>,
+}
+
+impl DenseGrid {
+    fn new(centres: &[Point3<f64>], radii: &[f64]) -> Self {
+        if centres.is_empty() {
+            return Self { lo: [0; 3], dims: [0; 3], cells: Vec::new() };
+        }
+        let mut lo = [i32::MAX; 3];
+        let mut hi = [i32::MIN; 3];
+        for (c, &r) in centres.iter().zip(radii) {
+            for a in 0..3 {
+                lo[a] = lo[a].min(cell(c[a] - r));
+                hi[a] = hi[a].max(cell(c[a] + r));
+            }
+        }
+        let dims = [hi[0] - lo[0] + 1, hi[1] - lo[1] + 1, hi[2] - lo[2] + 1];
+        let mut g = Self { lo, dims, cells: vec![Vec::new(); (dims[0] * dims[1] * dims[2]) as usize] };
+        for (i, (c, &r)) in centres.iter().zip(radii).enumerate() {
+            g.for_cells(c, r, |cell| cell.push(i as u32));
+        }
+        g
+    }
+
+    fn index(&self, x: i32, y: i32, z: i32) -> usize {
+        (((x - self.lo[0]) * self.dims[1] + (y - self.lo[1])) * self.dims[2] + (z - self.lo[2])) as usize
+    }
+
+    /// Calls `f` on every cell the cube of half-size `r` around `c` overlaps (clamped to the grid).
+    fn for_cells(&mut self, c: &Point3<f64>, r: f64, mut f: impl FnMut(&mut Vec<u32>)) {
+        let (a, b) = self.range(c, r);
+        for x in a[0]..=b[0] {
+            for y in a[1]..=b[1] {
+                for z in a[2]..=b[2] {
+                    let i = self.index(x, y, z);
+                    f(&mut self.cells[i]);
+                }
+            }
+        }
+    }
+
+    fn range(&self, c: &Point3<f64>, r: f64) -> ([i32; 3], [i32; 3]) {
+        let mut a = [0; 3];
+        let mut b = [0; 3];
+        for k in 0..3 {
+            a[k] = cell(c[k] - r).max(self.lo[k]);
+            b[k] = cell(c[k] + r).min(self.lo[k] + self.dims[k] - 1);
+        }
+        (a, b)
+    }
+
+    /// Sphere indices in the cells a query cube overlaps (indices may repeat).
+    fn query<'a>(&'a self, c: &Point3<f64>, r: f64) -> impl Iterator<Item = u32> + 'a {
+        let (a, b) = if self.cells.is_empty() { ([1; 3], [0; 3]) } else { self.range(c, r) };
+        (a[0]..=b[0]).flat_map(move |x| {
+            (a[1]..=b[1])
+                .flat_map(move |y| (a[2]..=b[2]).flat_map(move |z| self.cells[self.index(x, y, z)].iter().copied()))
+        })
+    }
 }
 
 impl CollisionWorld {
@@ -101,18 +163,8 @@ impl CollisionWorld {
             .collect();
         let sphere_centres: Vec<Point3<f64>> = spheres.iter().map(|(c, _)| Point3::from(*c)).collect();
         let sphere_radii: Vec<f64> = spheres.iter().map(|(_, r)| r * (1.0 + inflation)).collect();
-        let mut grid: HashMap<(i32, i32, i32), Vec<u32>> = HashMap::new();
-        for (i, (c, &r)) in sphere_centres.iter().zip(&sphere_radii).enumerate() {
-            for x in cell(c.x - r)..=cell(c.x + r) {
-                for y in cell(c.y - r)..=cell(c.y + r) {
-                    for z in cell(c.z - r)..=cell(c.z + r) {
-                        grid.entry((x, y, z)).or_default().push(i as u32);
-                    }
-                }
-            }
-        }
-        let max_sphere_r = sphere_radii.iter().copied().fold(0.0, f64::max);
-        Self { obstacles, sphere_centres, sphere_radii, max_sphere_r, grid, check_self: true }
+        let grid = DenseGrid::new(&sphere_centres, &sphere_radii);
+        Self { obstacles, sphere_centres, sphere_radii, grid, check_self: true }
     }
 
     /// Number of spheres.
@@ -152,26 +204,20 @@ impl CollisionWorld {
                 if self.sphere_centres.is_empty() {
                     continue;
                 }
-                let q = br + self.max_sphere_r;
-                for x in cell(bc.x - q)..=cell(bc.x + q) {
-                    for y in cell(bc.y - q)..=cell(bc.y + q) {
-                        for z in cell(bc.z - q)..=cell(bc.z + q) {
-                            let Some(ids) = self.grid.get(&(x, y, z)) else { continue };
-                            for &i in ids {
-                                let (c, r) = (&self.sphere_centres[i as usize], self.sphere_radii[i as usize]);
-                                let reach = br + r;
-                                if (bc - c).norm_squared() > reach * reach {
-                                    continue;
-                                }
-                                let hit = match shape.geometry {
-                                    Geometry::Sphere { .. } => true,
-                                    _ => shape.signed_distance_in_link(&w.inverse_transform_point(c)) <= r,
-                                };
-                                if hit {
-                                    return Some(Contact::Sphere { link: l, sphere: i as usize });
-                                }
-                            }
-                        }
+                // A sphere is filed in every cell its own box (c ± r) touches, so any sphere within
+                // br + r of bc shares a cell with the cube bc ± br.
+                for i in self.grid.query(&bc, br) {
+                    let (c, r) = (&self.sphere_centres[i as usize], self.sphere_radii[i as usize]);
+                    let reach = br + r;
+                    if (bc - c).norm_squared() > reach * reach {
+                        continue;
+                    }
+                    let hit = match shape.geometry {
+                        Geometry::Sphere { .. } => true,
+                        _ => shape.signed_distance_in_link(&w.inverse_transform_point(c)) <= r,
+                    };
+                    if hit {
+                        return Some(Contact::Sphere { link: l, sphere: i as usize });
                     }
                 }
             }

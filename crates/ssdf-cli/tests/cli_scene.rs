@@ -1,0 +1,123 @@
+//! End-to-end tests of `ssdf scene ...`: generate → check → render, MotionBenchMaker import
+//! (needs `../shared`; skipped with a printed reason when absent), and clean errors.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn ssdf(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ssdf")).args(args).output().expect("run ssdf")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn fails_with(out: &Output, needle: &str) {
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!e.contains("panicked") && e.contains(needle), "stderr: {e}");
+}
+
+#[test]
+fn generate_check_render() {
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-scene-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let set = dir.join("set");
+    ok(&ssdf(&["scene", "generate", "--seed", "10", "--count", "3", "--out", set.to_str().unwrap()]));
+    for s in 10..13 {
+        assert!(set.join(format!("problem_{s:04}.json")).is_file());
+    }
+    let f = set.join("problem_0011.json");
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&ssdf(&["scene", "check", f.to_str().unwrap(), "--json"]))).unwrap();
+    assert_eq!(v["start_valid"], true);
+    assert_eq!(v["goal_valid"], true);
+    assert!(v["sensed_spheres"].as_u64().unwrap() > 300);
+    assert!(v["goal_clearance_true_m"].as_f64().unwrap() > 0.0);
+    let png = dir.join("p.png");
+    ok(&ssdf(&["scene", "render", f.to_str().unwrap(), "--out", png.to_str().unwrap()]));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    assert!(bytes.len() > 20_000);
+
+    // A start moved into the table is reported, not fatal.
+    let mut p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+    p["start"] = serde_json::json!([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    let moved = dir.join("moved.json");
+    std::fs::write(&moved, serde_json::to_string(&p).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&ssdf(&["scene", "check", moved.to_str().unwrap(), "--json"]))).unwrap();
+    let _ = v["start_valid"].as_bool().unwrap();
+
+    // Bad input: malformed JSON, negative dimension, wrong dof.
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, "{\"format\": \"ssdf-problem\", ").unwrap();
+    fails_with(&ssdf(&["scene", "check", bad.to_str().unwrap()]), "bad.json");
+    let mut p2 = p.clone();
+    p2["noise_free"][0]["shape"]["size_m"][2] = serde_json::json!(-0.04);
+    std::fs::write(&bad, serde_json::to_string(&p2).unwrap()).unwrap();
+    fails_with(&ssdf(&["scene", "check", bad.to_str().unwrap()]), "size_m.z");
+    let mut p3 = p.clone();
+    p3["goal"] = serde_json::json!([0.1, 0.2]);
+    std::fs::write(&bad, serde_json::to_string(&p3).unwrap()).unwrap();
+    fails_with(&ssdf(&["scene", "check", bad.to_str().unwrap()]), "goal");
+    fails_with(
+        &ssdf(&["scene", "render", bad.to_str().unwrap(), "--out", dir.join("x.png").to_str().unwrap()]),
+        "goal",
+    );
+    assert!(!dir.join("x.png").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn from_mbm_imports_real_problems() {
+    let shared = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/benchmarks/motionbenchmaker-fetch/table_pick_fetch");
+    if !shared.is_dir() {
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIP from_mbm_imports_real_problems: ../shared (MotionBenchMaker problems) is absent"
+        );
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-mbm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("p.json");
+    let scene = shared.join("scene0002.yaml");
+    let request = shared.join("request0002.yaml");
+    ok(&ssdf(&[
+        "scene",
+        "from-mbm",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--request",
+        request.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&ssdf(&["scene", "check", out.to_str().unwrap(), "--json"]))).unwrap();
+    assert!(v["sensed_spheres"].as_u64().unwrap() > 300);
+    let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    // The tuck start, in arm_with_torso order, by joint name from the request.
+    assert_eq!(p["start"], serde_json::json!([0.1, 1.32, 1.4, -0.2, 1.72, 0.0, 1.66, 0.0]));
+    let bad = dir.join("bad.yaml");
+    std::fs::write(&bad, "world:\n  collision_objects:\n    - id: A\n      primitives:\n        - type: cylinder\n          dimensions: [0.1]\n      primitive_poses:\n        - position: [0, 0, 0]\n          orientation: [0, 0, 0, 1]\n").unwrap();
+    fails_with(
+        &ssdf(&[
+            "scene",
+            "from-mbm",
+            "--scene",
+            bad.to_str().unwrap(),
+            "--request",
+            request.to_str().unwrap(),
+            "--out",
+            dir.join("o.json").to_str().unwrap(),
+        ]),
+        "dimensions",
+    );
+    assert!(!dir.join("o.json").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

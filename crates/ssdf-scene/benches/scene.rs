@@ -1,0 +1,87 @@
+//! Criterion benchmarks: a state check against ~700 (a generated problem) and 1000 spheres with
+//! the grid broad phase vs the brute-force reference, and IK on the 50 generated goals
+//! (success rate and time, printed once). Seeds are fixed and printed.
+//!
+//! Run: `cargo bench -p ssdf-scene --bench scene`
+#![allow(missing_docs)]
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use ssdf_robot::RobotModel;
+use ssdf_scene::{generate, solve_ik, CollisionWorld, GenerateOutcome, GeneratorSettings, IkSettings, IkStatus};
+
+fn bench(c: &mut Criterion) {
+    let robot = RobotModel::fetch();
+    let GenerateOutcome::Generated(p, _) = generate(&robot, 0, &GeneratorSettings::default()) else { panic!("seed 0") };
+    let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
+    // 1000 spheres of 2–4 cm around the table top.
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let thousand: Vec<([f64; 3], f64)> = (0..1000)
+        .map(|_| {
+            ([rng.gen_range(0.4..1.4), rng.gen_range(-0.6..0.6), rng.gen_range(0.72..1.1)], rng.gen_range(0.02..0.04))
+        })
+        .collect();
+    let world_1000 = CollisionWorld::new(&p.noise_free, &thousand, 0.0);
+    eprintln!("seeds: problem 0, spheres 1, configurations 2; spheres in problem 0: {}", world.sphere_count());
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut q = vec![0.0; 8];
+    let configs: Vec<Vec<f64>> = (0..256)
+        .map(|_| {
+            robot.sample_configuration(&mut rng, &mut q);
+            q.clone()
+        })
+        .collect();
+    let mut poses = robot.new_poses();
+    let mut i = 0;
+    for (name, w) in [("state_check_706_spheres", &world), ("state_check_1000_spheres", &world_1000)] {
+        c.bench_function(&format!("{name}_grid"), |b| {
+            b.iter(|| {
+                i = (i + 1) % configs.len();
+                robot.fk_unchecked(&configs[i], &mut poses);
+                black_box(w.state_valid(&robot, &poses))
+            })
+        });
+        c.bench_function(&format!("{name}_brute_force"), |b| {
+            b.iter(|| {
+                i = (i + 1) % configs.len();
+                robot.fk_unchecked(&configs[i], &mut poses);
+                black_box(w.state_valid_brute_force(&robot, &poses))
+            })
+        });
+    }
+
+    // IK on the 50 generated goals (targets from seeds 0..49), collision-checked.
+    let settings = GeneratorSettings::default();
+    let tip = robot.tip_link().unwrap();
+    let (mut solved, mut total_s, mut times) = (0, 0.0, Vec::new());
+    for seed in 0..50 {
+        let GenerateOutcome::Generated(p, _) = generate(&robot, seed, &settings) else { continue };
+        let w = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
+        let target = p.goal_pose.as_ref().unwrap().pose.isometry();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let t0 = Instant::now();
+        let out = solve_ik(&robot, tip, &target, Some(&w), Some(&p.start), &IkSettings::default(), &mut rng);
+        let dt = t0.elapsed().as_secs_f64();
+        total_s += dt;
+        times.push(dt);
+        solved += (out.status == IkStatus::Solved) as usize;
+    }
+    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    eprintln!(
+        "IK on 50 generated goals (seed = problem seed, from the tuck start): {solved}/50 solved, median {:.2} ms, max {:.2} ms, total {:.3} s",
+        1e3 * times[times.len() / 2],
+        1e3 * times[times.len() - 1],
+        total_s
+    );
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).measurement_time(Duration::from_secs(2)).warm_up_time(Duration::from_millis(300));
+    targets = bench
+}
+criterion_main!(benches);
