@@ -54,7 +54,9 @@ fn bench(c: &mut Criterion) {
         let pts: Vec<[f64; 3]> =
             (0..n).map(|_| [rng.gen_range(-0.5..1.3), rng.gen_range(-1.0..1.0), rng.gen_range(0.0..1.8)]).collect();
         let mut e = DistanceEval::default();
-        c.bench_function(&format!("mean_std_dmean_dq_{n}_points"), |b| b.iter(|| sdf.eval_points(&q, black_box(&pts), &mut e).unwrap()));
+        c.bench_function(&format!("mean_std_dmean_dq_{n}_points"), |b| {
+            b.iter(|| sdf.eval_points(&q, black_box(&pts), &mut e).unwrap())
+        });
         if n == 1000 {
             let qs: Vec<f64> = q.iter().copied().cycle().take(8 * n).collect();
             c.bench_function("mean_std_only_1000_points (baseline)", |b| {

@@ -1,0 +1,10 @@
+//! # ssdf-plan
+//!
+//! Planning (§IV-B, §IV-C): the chance-constrained IK step as an exact convex program in Δq
+//! ([`ccik`]), with the per-pair risk functions in [`tail`].
+
+pub mod ccik;
+pub mod tail;
+
+pub use ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskPair};
+pub use tail::{erfc, normal_tail, RiskBound};

@@ -1,0 +1,177 @@
+//! The reduced CCIK solver against Clarabel (an independent interior-point conic solver) on
+//! random small instances shaped like the real step: with the exponential-cone-representable
+//! bound γ_p ≥ exp(−x_p), both solve the same convex program, so optima must coincide; the
+//! returned risk must be the exact Boole sum at the returned Δq; infeasible budgets must be
+//! reported as such by both.
+#![allow(non_snake_case)]
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::DMatrix;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use ssdf_plan::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikStatus, RiskBound, RiskPair};
+
+fn instance(rng: &mut ChaCha8Rng, n_pairs: usize, budget: f64) -> CcikProblem {
+    let n = 8;
+    let jac = DMatrix::from_fn(6, n, |_, _| rng.gen_range(-0.5..0.5));
+    let b: [f64; 6] = std::array::from_fn(|_| rng.gen_range(-0.05..0.05));
+    let (p_quad, p_lin) = CcikProblem::tracking(&[1.0; 8], &[10.0, 10.0, 10.0, 1.0, 1.0, 1.0], &jac, &b);
+    let pairs = (0..n_pairs)
+        .map(|_| {
+            let mut g: Vec<f64> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let norm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let scale = rng.gen_range(0.3..1.0) / norm;
+            g.iter_mut().for_each(|v| *v *= scale);
+            RiskPair { margin_m: rng.gen_range(0.05..0.15), sigma_m: 0.02, grad: g }
+        })
+        .collect();
+    CcikProblem {
+        p_quad,
+        p_lin,
+        h: 1.0,
+        pairs,
+        lower: vec![-0.1; n],
+        upper: vec![0.1; n],
+        rows: Vec::new(),
+        budget,
+        bound: RiskBound::Exponential,
+    }
+}
+
+/// Clarabel on x = [Δq, γ]: min ½ΔqᵀPΔq + pᵀΔq + hΣγ, s.t. Σγ ≤ Δ, box, (−x_p, 1, γ_p) ∈ K_exp.
+fn clarabel(prob: &CcikProblem) -> (SolverStatus, Vec<f64>, f64) {
+    let n = prob.lower.len();
+    let m = prob.pairs.len();
+    let nv = n + m;
+    let mut P = vec![vec![0.0; nv]; nv];
+    for i in 0..n {
+        for j in i..n {
+            P[i][j] = prob.p_quad[(i, j)];
+        }
+    }
+    let mut q = vec![0.0; nv];
+    for i in 0..n {
+        q[i] = prob.p_lin[i];
+    }
+    for v in q.iter_mut().skip(n) {
+        *v = prob.h;
+    }
+    let mut A: Vec<Vec<f64>> = Vec::new();
+    let mut bvec = Vec::new();
+    // Nonnegative rows: Σγ ≤ Δ, Δq ≤ ub, −Δq ≤ −lb.
+    let mut row = vec![0.0; nv];
+    for v in row.iter_mut().skip(n) {
+        *v = 1.0;
+    }
+    A.push(row);
+    bvec.push(prob.budget);
+    for i in 0..n {
+        let mut r = vec![0.0; nv];
+        r[i] = 1.0;
+        A.push(r.clone());
+        bvec.push(prob.upper[i]);
+        r[i] = -1.0;
+        A.push(r);
+        bvec.push(-prob.lower[i]);
+    }
+    let mut cones: Vec<SupportedConeT<f64>> = vec![SupportedConeT::NonnegativeConeT(1 + 2 * n)];
+    for (k, p) in prob.pairs.iter().enumerate() {
+        // s1 = −x_p = −(margin + gᵀΔq)/σ: b = −margin/σ, A = g/σ.
+        let mut r1 = vec![0.0; nv];
+        for i in 0..n {
+            r1[i] = p.grad[i] / p.sigma_m;
+        }
+        A.push(r1);
+        bvec.push(-p.margin_m / p.sigma_m);
+        A.push(vec![0.0; nv]);
+        bvec.push(1.0);
+        let mut r3 = vec![0.0; nv];
+        r3[n + k] = -1.0;
+        A.push(r3);
+        bvec.push(0.0);
+        cones.push(SupportedConeT::ExponentialConeT());
+    }
+    let Pm = CscMatrix::from(&P);
+    let Am = CscMatrix::from(&A);
+    let settings = DefaultSettings {
+        verbose: false,
+        tol_gap_abs: 1e-10,
+        tol_gap_rel: 1e-10,
+        tol_feas: 1e-10,
+        ..DefaultSettings::default()
+    };
+    let mut solver = DefaultSolver::new(&Pm, &q, &Am, &bvec, &cones, settings).unwrap();
+    solver.solve();
+    let x = solver.solution.x.clone();
+    (solver.solution.status, x[..n].to_vec(), solver.solution.obj_val)
+}
+
+#[test]
+fn reduced_solver_matches_clarabel() {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let settings = CcikSettings { screen_fraction: 0.0, ..Default::default() };
+    let mut compared = 0;
+    for trial in 0..40 {
+        let prob = instance(&mut rng, 3 + trial % 12, 0.1);
+        let ours = solve_ccik(&prob, &settings);
+        let (status, dq, obj) = clarabel(&prob);
+        match ours.status {
+            CcikStatus::Solved => {
+                assert!(
+                    matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved),
+                    "trial {trial}: clarabel {status:?}"
+                );
+                let diff = ours.dq.iter().zip(&dq).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(diff < 1e-5, "trial {trial}: Δq differs by {diff}");
+                assert!(
+                    (ours.objective - obj).abs() < 1e-7 * (1.0 + obj.abs()),
+                    "trial {trial}: {} vs {obj}",
+                    ours.objective
+                );
+                // The reported risk is the Boole sum at the returned step, within the budget.
+                let sum = boole_sum(&prob.pairs, prob.bound, &ours.dq);
+                assert!((ours.risk - sum).abs() < 1e-12 && ours.risk <= prob.budget, "trial {trial}");
+                compared += 1;
+            }
+            CcikStatus::Infeasible => {
+                assert!(
+                    matches!(status, SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible),
+                    "trial {trial}: {status:?}"
+                );
+            }
+        }
+    }
+    assert!(compared >= 30, "only {compared} solved instances compared");
+}
+
+#[test]
+fn infeasible_budget_is_detected_by_both() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut prob = instance(&mut rng, 10, 1e-9);
+    for p in &mut prob.pairs {
+        p.margin_m = 0.0;
+    }
+    let ours = solve_ccik(&prob, &CcikSettings::default());
+    assert_eq!(ours.status, CcikStatus::Infeasible);
+    assert!(ours.min_risk.unwrap() > prob.budget);
+    let (status, _, _) = clarabel(&prob);
+    assert!(matches!(status, SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible), "{status:?}");
+}
+
+#[test]
+fn screening_keeps_the_bound_honest() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut prob = instance(&mut rng, 30, 0.1);
+    prob.bound = RiskBound::Exact;
+    // Add many far pairs (negligible but not zero).
+    for _ in 0..200 {
+        prob.pairs.push(RiskPair { margin_m: rng.gen_range(0.12..0.3), sigma_m: 0.02, grad: vec![0.1; 8] });
+    }
+    let sol = solve_ccik(&prob, &CcikSettings::default());
+    assert_eq!(sol.status, CcikStatus::Solved);
+    assert!(sol.pairs_screened > 100, "{} screened", sol.pairs_screened);
+    let exact = boole_sum(&prob.pairs, prob.bound, &sol.dq);
+    assert!(sol.risk >= exact - 1e-15, "reported {} < exact Boole sum {exact}", sol.risk);
+    assert!(sol.risk <= prob.budget && sol.screened_risk <= 1e-3 * prob.budget + 1e-18);
+}
