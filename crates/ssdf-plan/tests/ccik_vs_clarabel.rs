@@ -3,7 +3,7 @@
 //! bound γ_p ≥ exp(−x_p), both solve the same convex program, so optima must coincide; the
 //! returned risk must be the exact Boole sum at the returned Δq; infeasible budgets must be
 //! reported as such by both.
-#![allow(non_snake_case)]
+#![allow(non_snake_case, clippy::needless_range_loop)]
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
