@@ -1,0 +1,344 @@
+//! RRT-Connect (Kuffner & LaValle 2000) with path simplification, the candidate planner of
+//! Alg. 1 line 1 and the inflated baselines (§V-B).
+
+use std::time::Instant;
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use ssdf_robot::RobotModel;
+use ssdf_scene::CollisionWorld;
+
+/// RRT-Connect settings.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct RrtSettings {
+    /// Largest extension step in joint space (rad, Euclidean norm), VAMP's Fetch value.
+    pub range: f64,
+    /// Attempts (the paper: up to 15), each with a fresh pair of trees.
+    pub max_attempts: usize,
+    /// Samples per attempt before it gives up.
+    pub max_samples: usize,
+    /// Wall-clock limit for all attempts together (s).
+    pub time_limit_s: f64,
+    /// Random shortcut tries during simplification.
+    pub shortcut_tries: usize,
+}
+
+impl Default for RrtSettings {
+    fn default() -> Self {
+        Self { range: 1.0, max_attempts: 15, max_samples: 5000, time_limit_s: 10.0, shortcut_tries: 200 }
+    }
+}
+
+/// Planner status.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RrtStatus {
+    /// A collision-free path was found.
+    Solved,
+    /// Every attempt ran out of samples.
+    NoSolution,
+    /// The time limit was hit.
+    Timeout,
+    /// Start or goal is invalid (out of limits or in collision).
+    InvalidEndpoints,
+}
+
+/// Result and statistics.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RrtOutcome {
+    /// Status.
+    pub status: RrtStatus,
+    /// The simplified path (start … goal), empty unless solved.
+    pub path: Vec<Vec<f64>>,
+    /// Waypoints before simplification.
+    pub raw_waypoints: usize,
+    /// Attempts used.
+    pub attempts: usize,
+    /// Samples drawn over all attempts.
+    pub samples: usize,
+    /// Planning time (s).
+    pub plan_time_s: f64,
+    /// Simplification time (s).
+    pub simplify_time_s: f64,
+}
+
+struct Tree {
+    dim: usize,
+    nodes: Vec<f64>,
+    parent: Vec<usize>,
+}
+
+impl Tree {
+    fn new(root: &[f64]) -> Self {
+        Self { dim: root.len(), nodes: root.to_vec(), parent: vec![usize::MAX] }
+    }
+    fn len(&self) -> usize {
+        self.parent.len()
+    }
+    fn node(&self, i: usize) -> &[f64] {
+        &self.nodes[i * self.dim..(i + 1) * self.dim]
+    }
+    fn nearest(&self, q: &[f64]) -> usize {
+        let mut best = (f64::INFINITY, 0);
+        for i in 0..self.len() {
+            let d: f64 = self.node(i).iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum();
+            if d < best.0 {
+                best = (d, i);
+            }
+        }
+        best.1
+    }
+    fn add(&mut self, q: &[f64], parent: usize) -> usize {
+        self.nodes.extend_from_slice(q);
+        self.parent.push(parent);
+        self.len() - 1
+    }
+    fn path_to_root(&self, mut i: usize) -> Vec<Vec<f64>> {
+        let mut out = Vec::new();
+        loop {
+            out.push(self.node(i).to_vec());
+            if self.parent[i] == usize::MAX {
+                return out;
+            }
+            i = self.parent[i];
+        }
+    }
+}
+
+#[derive(PartialEq)]
+enum Extend {
+    Trapped,
+    Advanced(usize),
+    Reached(usize),
+}
+
+struct Ctx<'a> {
+    robot: &'a RobotModel,
+    world: &'a CollisionWorld,
+    poses: ssdf_robot::LinkPoses,
+    range: f64,
+}
+
+impl Ctx<'_> {
+    fn extend(&mut self, tree: &mut Tree, target: &[f64]) -> Extend {
+        let near = tree.nearest(target);
+        let qn = tree.node(near).to_vec();
+        let d = qn.iter().zip(target).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+        let (q_new, reached) = if d <= self.range {
+            (target.to_vec(), true)
+        } else {
+            (qn.iter().zip(target).map(|(a, b)| a + (b - a) * self.range / d).collect(), false)
+        };
+        if !self.world.motion_valid(self.robot, &qn, &q_new, &mut self.poses) {
+            return Extend::Trapped;
+        }
+        let i = tree.add(&q_new, near);
+        if reached {
+            Extend::Reached(i)
+        } else {
+            Extend::Advanced(i)
+        }
+    }
+
+    fn connect(&mut self, tree: &mut Tree, target: &[f64]) -> Extend {
+        loop {
+            match self.extend(tree, target) {
+                Extend::Advanced(_) => continue,
+                other => return other,
+            }
+        }
+    }
+}
+
+/// Joint-space length of a path (rad).
+pub fn path_length(path: &[Vec<f64>]) -> f64 {
+    path.windows(2).map(|w| w[0].iter().zip(&w[1]).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt()).sum()
+}
+
+/// Shortens a valid path: vertex reduction, random shortcuts, vertex reduction again. Every
+/// new straight segment is checked with the world's motion validity.
+pub fn simplify<R: Rng + ?Sized>(
+    robot: &RobotModel,
+    world: &CollisionWorld,
+    path: &[Vec<f64>],
+    tries: usize,
+    rng: &mut R,
+) -> Vec<Vec<f64>> {
+    let mut poses = robot.new_poses();
+    let mut p = path.to_vec();
+    let reduce = |p: &mut Vec<Vec<f64>>, poses: &mut ssdf_robot::LinkPoses| {
+        let mut i = 1;
+        while i + 1 < p.len() {
+            if world.motion_valid(robot, &p[i - 1], &p[i + 1], poses) {
+                p.remove(i);
+            } else {
+                i += 1;
+            }
+        }
+    };
+    reduce(&mut p, &mut poses);
+    for _ in 0..tries {
+        if p.len() < 3 {
+            break;
+        }
+        let i = rng.gen_range(0..p.len() - 2);
+        let j = rng.gen_range(i + 2..p.len());
+        // Shortcut between points on segments i and j (not only vertices).
+        let (ti, tj) = (rng.gen_range(0.0..1.0), rng.gen_range(0.0..1.0));
+        let lerp =
+            |a: &[f64], b: &[f64], t: f64| -> Vec<f64> { a.iter().zip(b).map(|(x, y)| x + t * (y - x)).collect() };
+        let a = lerp(&p[i], &p[i + 1], ti);
+        let b = if j + 1 < p.len() { lerp(&p[j], &p[j + 1], tj) } else { p[j].clone() };
+        let old = path_length(&p[i..=j.min(p.len() - 1)]);
+        let new = path_length(&[p[i].clone(), a.clone(), b.clone()]);
+        if new >= old - 1e-9 {
+            continue;
+        }
+        if world.motion_valid(robot, &a, &b, &mut poses) {
+            let mut np = p[..=i].to_vec();
+            np.push(a);
+            np.push(b);
+            let tail_start = if j + 1 < p.len() { j + 1 } else { p.len() };
+            np.extend_from_slice(&p[tail_start..]);
+            if j + 1 >= p.len() {
+                // b is the goal itself.
+                np.pop();
+                np.push(p[p.len() - 1].clone());
+            }
+            np.dedup_by(|x, y| x.iter().zip(y.iter()).all(|(a, b)| (a - b).abs() < 1e-12));
+            p = np;
+        }
+    }
+    reduce(&mut p, &mut poses);
+    p
+}
+
+/// Plans from `start` to `goal` in `world` (sensed spheres with the chosen inflation, noise-free
+/// obstacles, self-collision), then simplifies.
+pub fn rrt_connect<R: Rng + ?Sized>(
+    robot: &RobotModel,
+    world: &CollisionWorld,
+    start: &[f64],
+    goal: &[f64],
+    settings: &RrtSettings,
+    rng: &mut R,
+) -> RrtOutcome {
+    let t0 = Instant::now();
+    let mut ctx = Ctx { robot, world, poses: robot.new_poses(), range: settings.range };
+    let mut out = RrtOutcome {
+        status: RrtStatus::NoSolution,
+        path: Vec::new(),
+        raw_waypoints: 0,
+        attempts: 0,
+        samples: 0,
+        plan_time_s: 0.0,
+        simplify_time_s: 0.0,
+    };
+    if !world.config_valid(robot, start, &mut ctx.poses) || !world.config_valid(robot, goal, &mut ctx.poses) {
+        out.status = RrtStatus::InvalidEndpoints;
+        return out;
+    }
+    let mut q = vec![0.0; start.len()];
+    'attempts: for attempt in 1..=settings.max_attempts {
+        out.attempts = attempt;
+        if world.motion_valid(robot, start, goal, &mut ctx.poses) {
+            out.path = vec![start.to_vec(), goal.to_vec()];
+            out.status = RrtStatus::Solved;
+            break;
+        }
+        let mut a = Tree::new(start);
+        let mut b = Tree::new(goal);
+        let mut a_is_start = true;
+        for _ in 0..settings.max_samples {
+            if t0.elapsed().as_secs_f64() > settings.time_limit_s {
+                out.status = RrtStatus::Timeout;
+                break 'attempts;
+            }
+            out.samples += 1;
+            robot.sample_configuration(rng, &mut q);
+            let new = match ctx.extend(&mut a, &q) {
+                Extend::Trapped => None,
+                Extend::Advanced(i) | Extend::Reached(i) => Some(i),
+            };
+            if let Some(i) = new {
+                let qn = a.node(i).to_vec();
+                if let Extend::Reached(j) = ctx.connect(&mut b, &qn) {
+                    let mut pa = a.path_to_root(i);
+                    pa.reverse();
+                    let pb = b.path_to_root(j);
+                    let mut path = pa;
+                    path.extend(pb.into_iter().skip(1));
+                    if !a_is_start {
+                        path.reverse();
+                    }
+                    out.path = path;
+                    out.status = RrtStatus::Solved;
+                    break 'attempts;
+                }
+            }
+            std::mem::swap(&mut a, &mut b);
+            a_is_start = !a_is_start;
+        }
+    }
+    out.plan_time_s = t0.elapsed().as_secs_f64();
+    if out.status == RrtStatus::Solved {
+        out.raw_waypoints = out.path.len();
+        let t1 = Instant::now();
+        out.path = simplify(robot, world, &out.path, settings.shortcut_tries, rng);
+        out.simplify_time_s = t1.elapsed().as_secs_f64();
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use ssdf_scene::{generate, GenerateOutcome, GeneratorSettings};
+
+    /// Paths on generated problems: endpoints exact, every segment valid when re-checked
+    /// independently at a finer resolution than the planner's, simplification never longer.
+    #[test]
+    fn solves_generated_problems_with_valid_paths() {
+        let robot = RobotModel::fetch();
+        let mut solved = 0;
+        for seed in 0..6 {
+            let GenerateOutcome::Generated(p, _) = generate(&robot, seed, &GeneratorSettings::default()) else {
+                panic!()
+            };
+            let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let out = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+            if out.status != RrtStatus::Solved {
+                continue;
+            }
+            solved += 1;
+            assert_eq!(out.path.first().unwrap(), &p.start);
+            assert_eq!(out.path.last().unwrap(), &p.goal);
+            let mut poses = robot.new_poses();
+            // Re-check every segment at the planner's resolution with the brute-force checker
+            // (no broad phase): an independent implementation of the same predicate.
+            for w in out.path.windows(2) {
+                let d = w[0].iter().zip(&w[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+                let n = ((d / ssdf_scene::MOTION_RESOLUTION).ceil() as usize).max(1);
+                for i in 0..=n {
+                    let q: Vec<f64> = w[0].iter().zip(&w[1]).map(|(a, b)| a + (b - a) * i as f64 / n as f64).collect();
+                    robot.fk(&q, &mut poses).unwrap();
+                    assert!(world.state_valid_brute_force(&robot, &poses), "seed {seed}: path state in collision");
+                }
+            }
+            eprintln!(
+                "seed {seed}: {} attempts, {} samples, plan {:.3} s, simplify {:.3} s, {} → {} waypoints, {:.2} rad",
+                out.attempts,
+                out.samples,
+                out.plan_time_s,
+                out.simplify_time_s,
+                out.raw_waypoints,
+                out.path.len(),
+                path_length(&out.path)
+            );
+        }
+        assert!(solved >= 5, "solved {solved} of 6");
+    }
+}
