@@ -4,6 +4,7 @@
 
 mod dataset_cmd;
 mod model_cmd;
+mod plan_cmd;
 mod robot_cmd;
 mod scene_cmd;
 mod train_cmd;
@@ -30,6 +31,8 @@ enum Command {
     Dataset(dataset_cmd::DatasetArgs),
     /// Train the stochastic SDF on a dataset (negative ELBO, Adam), checkpointing every epoch.
     Train(train_cmd::TrainArgs),
+    /// Plan: the proposed chance-constrained planner or the inflated RRT-Connect baseline.
+    Plan(plan_cmd::PlanArgs),
     /// Query or evaluate a trained stochastic SDF.
     #[command(subcommand)]
     Model(model_cmd::ModelCommand),
@@ -43,6 +46,7 @@ fn main() {
         Command::Dataset(args) => dataset_cmd::run(args),
         Command::Train(args) => train_cmd::run(args),
         Command::Model(cmd) => model_cmd::run(cmd),
+        Command::Plan(args) => plan_cmd::run(args).map(|_| ()),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -38,6 +38,10 @@ pub enum SceneCommand {
         /// Sensing noise σ of sphere centres (m).
         #[arg(long, default_value_t = 0.02, allow_hyphen_values = true)]
         sigma: f64,
+        /// Valid goal IK solutions to draw; the one with the most clearance to the observed
+        /// spheres is kept (1 = the first valid one).
+        #[arg(long, default_value_t = 1)]
+        goal_candidates: usize,
     },
     /// Turn a MotionBenchMaker scene + request into a problem (objects named table* are
     /// noise-free, the others are sphere-covered and sensed with noise).
@@ -118,7 +122,7 @@ pub fn load_problem(path: &Path) -> Result<(Problem, RobotModel)> {
 /// Runs a `scene` subcommand.
 pub fn run(cmd: SceneCommand) -> Result<()> {
     match cmd {
-        SceneCommand::Generate { seed, count, out, under_table, sigma } => {
+        SceneCommand::Generate { seed, count, out, under_table, sigma, goal_candidates } => {
             if count == 0 {
                 bail!("--count must be at least 1");
             }
@@ -129,6 +133,7 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             let settings = GeneratorSettings {
                 start: if under_table { StartKind::UnderTable } else { StartKind::Tuck },
                 sigma_m: sigma,
+                goal_candidates,
                 ..Default::default()
             };
             let single_file = count == 1 && out.extension().is_some_and(|e| e == "json");

@@ -57,6 +57,39 @@ fn dataset_train_query_eval_pipeline() {
     assert_eq!(v["dmean_dq"][0][3].as_array().unwrap().len(), 8);
     assert!(v["std"][0].as_array().unwrap().iter().all(|s| s.as_f64().unwrap() > 0.0));
 
+    // `ssdf plan` on a generated problem: the path-file contract, both methods.
+    let prob = dir.join("p.json");
+    ok(&ssdf(&["scene", "generate", "--seed", "4", "--out", prob.to_str().unwrap()]));
+    let path = dir.join("path.json");
+    for method in [vec!["--method", "inflated", "--inflation", "0"], vec!["--model", ms]] {
+        let mut args = vec!["plan", "--problem", prob.to_str().unwrap(), "--out", path.to_str().unwrap(), "--json"];
+        args.extend(method.iter().copied());
+        let v: serde_json::Value = serde_json::from_str(&ok(&ssdf(&args))).unwrap();
+        for key in ["joint_names", "waypoints", "risk_bound", "waypoint_risk", "candidate", "status", "timings_s"] {
+            assert!(v.get(key).is_some(), "path file lacks '{key}'");
+        }
+        let status = v["status"].as_str().unwrap();
+        assert!(
+            ["solved", "no_solution", "timeout", "invalid_endpoints", "infeasible", "goal_not_reached"]
+                .contains(&status),
+            "{status}"
+        );
+        if method[0] == "--method" {
+            assert_eq!(status, "solved");
+            assert!(v["risk_bound"].is_null());
+            let w = v["waypoints"].as_array().unwrap();
+            assert_eq!(w.first().unwrap(), &v["candidate"][0]);
+        } else {
+            let r: f64 = v["waypoint_risk"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).sum();
+            assert!((r - v["risk_bound"].as_f64().unwrap()).abs() < 1e-9);
+            assert!(v["risk_bound"].as_f64().unwrap() <= 0.1 + 1e-9);
+        }
+    }
+    fails_with(
+        &ssdf(&["plan", "--problem", prob.to_str().unwrap(), "--out", path.to_str().unwrap(), "--risk", "1.5"]),
+        "--risk",
+    );
+
     let out = dir.join("eval");
     ok(&ssdf(&["model", "eval", "--model", ms, "--paths", "4", "--waypoints", "20", "--out", out.to_str().unwrap()]));
     assert!(out.join("eval.json").is_file() && out.join("eval.png").is_file());

@@ -18,7 +18,7 @@ use ssdf_robot::RobotModel;
 
 use crate::collision::CollisionWorld;
 use crate::covering::{cover, CoveringSettings};
-use crate::ik::{solve_ik, IkSettings, IkStatus};
+use crate::ik::{solve_ik, IkSettings};
 use crate::primitives::{Obstacle, Pose, Primitive};
 use crate::problem::{GoalPose, Problem, RobotSpec, SensedSphere, SensingModel};
 
@@ -60,6 +60,10 @@ pub struct GeneratorSettings {
     /// final state would carry an irreducible collision probability far above Δ = 0.1 — the
     /// paper's reported 1 % mean risk implies a noise-free target.
     pub target_sensed: bool,
+    /// Valid goal IK solutions to collect; the one with the largest clearance between the
+    /// robot's distance links and the observed spheres is kept (1 = the first valid solution,
+    /// as MotionBenchMaker does).
+    pub goal_candidates: usize,
 }
 
 impl Default for GeneratorSettings {
@@ -75,6 +79,7 @@ impl Default for GeneratorSettings {
             ik: IkSettings { restarts: 60, ..Default::default() },
             max_tries: 100,
             target_sensed: false,
+            goal_candidates: 1,
         }
     }
 }
@@ -127,6 +132,20 @@ pub fn sense<R: Rng + ?Sized>(
         }
     }
     out
+}
+
+/// Smallest distance (m) between the robot's distance links at `q` and the spheres' surfaces.
+pub fn link_clearance(robot: &RobotModel, q: &[f64], spheres: &[([f64; 3], f64)]) -> f64 {
+    let mut poses = robot.new_poses();
+    robot.fk_unchecked(q, &mut poses);
+    let mut best = f64::INFINITY;
+    for (c, r) in spheres {
+        let p = nalgebra::Point3::from(*c);
+        for &l in robot.distance_links() {
+            best = best.min(robot.signed_distance(&poses, l, &p) - r);
+        }
+    }
+    best
 }
 
 /// The outcome of generating one problem.
@@ -217,8 +236,21 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
         let can =
             sensed.iter().chain(&noise_free).find(|o| o.name == "Can1").expect("Can1 in the scene").pose.isometry();
         let target = can * Isometry3::translation(-0.2, 0.0, 0.025);
-        let out = solve_ik(robot, tip, &target, Some(&world), Some(&start), &settings.ik, &mut rng);
-        if out.status != IkStatus::Solved {
+        let mut best: Option<(f64, Vec<f64>)> = None;
+        let mut last_out = None;
+        for c in 0..settings.goal_candidates.max(1) {
+            let init = if c == 0 { Some(&start[..]) } else { None };
+            let out = solve_ik(robot, tip, &target, Some(&world), init, &settings.ik, &mut rng);
+            if let Some(q) = out.q.clone() {
+                let clearance = link_clearance(robot, &q, &sphere_list);
+                if best.as_ref().is_none_or(|(b, _)| clearance > *b) {
+                    best = Some((clearance, q));
+                }
+            }
+            last_out = Some(out);
+        }
+        let Some((_, goal)) = best else {
+            let out = last_out.expect("at least one IK attempt");
             last_reason = format!(
                 "no valid goal IK (best error {:.1} mm / {:.3} rad, {} in collision)",
                 1e3 * out.position_error_m,
@@ -226,8 +258,7 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
                 out.collision_rejections
             );
             continue;
-        }
-        let goal = out.q.expect("solved");
+        };
         let problem = Problem {
             format: "ssdf-problem".into(),
             version: 1,

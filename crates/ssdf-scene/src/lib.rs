@@ -16,7 +16,9 @@ pub mod problem;
 pub use collision::{CollisionWorld, Contact, MOTION_RESOLUTION};
 pub use covering::{cover, Covering, CoveringSettings};
 pub use error::SceneError;
-pub use generator::{from_mbm, generate, nominal_scene, sense, GenerateOutcome, GeneratorSettings, StartKind};
+pub use generator::{
+    from_mbm, generate, link_clearance, nominal_scene, sense, GenerateOutcome, GeneratorSettings, StartKind,
+};
 pub use ik::{solve_ik, IkOutcome, IkSettings, IkStatus};
 pub use primitives::{Obstacle, Pose, Primitive};
 pub use problem::{GoalPose, Problem, RobotSpec, SensedSphere, SensingModel};

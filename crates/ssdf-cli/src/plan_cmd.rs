@@ -1,0 +1,208 @@
+//! `ssdf plan`: the uncertainty-unaware / inflated baselines (RRT-Connect) and the proposed
+//! chance-constrained hierarchical planner (Alg. 1).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use rand::SeedableRng;
+use serde::Serialize;
+use ssdf_model::NeuralSdf;
+use ssdf_plan::{path_length, plan_safe, rrt_connect, RiskBound, RrtSettings, RrtStatus, SafePlanSettings};
+use ssdf_scene::CollisionWorld;
+
+use crate::model_cmd::default_model_dir;
+use crate::scene_cmd::load_problem;
+
+/// Planning method.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum Method {
+    /// RRT-Connect candidate + the chance-constrained hierarchical planner.
+    Proposed,
+    /// RRT-Connect on the sensed spheres with radii × (1 + inflation).
+    Inflated,
+}
+
+/// Per-pair risk bound.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum BoundArg {
+    /// Gaussian tail (exact Boole bound).
+    Exact,
+    /// The paper's logistic bound.
+    Logistic,
+}
+
+/// Arguments of `ssdf plan`.
+///
+/// Example: ssdf plan --problem p.json --out path.json
+///          ssdf plan --problem p.json --method inflated --inflation 0.2 --out base.json --json
+#[derive(Args)]
+pub struct PlanArgs {
+    /// Problem file.
+    #[arg(long, value_name = "FILE")]
+    problem: PathBuf,
+    /// Stochastic SDF model folder (default: the shipped models/fetch).
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+    /// Path risk budget Δ.
+    #[arg(long, default_value_t = 0.1)]
+    risk: f64,
+    /// Method.
+    #[arg(long, value_enum, default_value_t = Method::Proposed)]
+    method: Method,
+    /// Sphere radius inflation for the inflated method (0.2 = +20 %); the proposed method's
+    /// candidate uses 0.
+    #[arg(long, default_value_t = 0.0)]
+    inflation: f64,
+    /// Per-pair risk bound of the proposed method.
+    #[arg(long, value_enum, default_value_t = BoundArg::Exact)]
+    risk_bound: BoundArg,
+    /// Waypoint spacing of the densified candidate (rad).
+    #[arg(long)]
+    spacing: Option<f64>,
+    /// Trust region per CCIK step (rad).
+    #[arg(long)]
+    trust_region: Option<f64>,
+    /// Weight h of each step's risk in its objective.
+    #[arg(long)]
+    risk_weight: Option<f64>,
+    /// Seed of the candidate planner.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output path file (JSON).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Also print the path file on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The path file (a stable contract; fields may be added).
+#[derive(Serialize)]
+pub struct PathFile {
+    /// Planning-group joint names.
+    pub joint_names: Vec<String>,
+    /// The returned path.
+    pub waypoints: Vec<Vec<f64>>,
+    /// Path risk bound (proposed) or null.
+    pub risk_bound: Option<f64>,
+    /// Per-waypoint bounds (proposed) or empty.
+    pub waypoint_risk: Vec<f64>,
+    /// The RRT-Connect candidate.
+    pub candidate: Vec<Vec<f64>>,
+    /// solved | no_solution | timeout | invalid_endpoints | infeasible | goal_not_reached.
+    pub status: String,
+    /// Timings per phase (s).
+    pub timings_s: BTreeMap<String, f64>,
+    /// Method and settings.
+    pub method: String,
+    /// Inflation used for the candidate / baseline.
+    pub inflation: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Final tip position error (m), proposed.
+    pub final_position_error_m: Option<f64>,
+    /// Final tip orientation error (rad), proposed.
+    pub final_orientation_error_rad: Option<f64>,
+    /// Joint-space length (rad).
+    pub path_length_rad: f64,
+    /// Median CCIK step time (s), proposed.
+    pub ccik_median_s: Option<f64>,
+}
+
+fn snake<T: Serialize>(v: &T) -> String {
+    serde_json::to_value(v).ok().and_then(|x| x.as_str().map(str::to_string)).unwrap_or_default()
+}
+
+/// Runs `ssdf plan` and returns the path file (also written to --out).
+pub fn run(a: PlanArgs) -> Result<PathFile> {
+    if !(a.risk.is_finite() && a.risk > 0.0 && a.risk < 1.0) {
+        bail!("--risk must be in (0, 1), got {}", a.risk);
+    }
+    if !(a.inflation.is_finite() && a.inflation >= 0.0) {
+        bail!("--inflation must be ≥ 0, got {}", a.inflation);
+    }
+    let (p, robot) = load_problem(&a.problem)?;
+    let t0 = Instant::now();
+    let spheres = p.sphere_list();
+    let inflation = if a.method == Method::Inflated { a.inflation } else { 0.0 };
+    let world = CollisionWorld::new(&p.noise_free, &spheres, inflation);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let rrt = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+    let mut timings = BTreeMap::new();
+    timings.insert("candidate_plan".to_string(), rrt.plan_time_s);
+    timings.insert("candidate_simplify".to_string(), rrt.simplify_time_s);
+    let mut file = PathFile {
+        joint_names: robot.group_joint_names().iter().map(|s| s.to_string()).collect(),
+        waypoints: rrt.path.clone(),
+        risk_bound: None,
+        waypoint_risk: Vec::new(),
+        candidate: rrt.path.clone(),
+        status: snake(&rrt.status),
+        timings_s: timings,
+        method: match a.method {
+            Method::Proposed => "proposed".into(),
+            Method::Inflated => "inflated".into(),
+        },
+        inflation,
+        seed: a.seed,
+        final_position_error_m: None,
+        final_orientation_error_rad: None,
+        path_length_rad: path_length(&rrt.path),
+        ccik_median_s: None,
+    };
+    if a.method == Method::Proposed && rrt.status == RrtStatus::Solved {
+        let model_dir = a.model.clone().unwrap_or_else(default_model_dir);
+        let model = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
+        model.check_robot(&robot)?;
+        let tip = robot.tip_link().or_else(|| p.goal_pose.as_ref().and_then(|g| robot.link_index(&g.link).ok()));
+        let Some(tip) = tip else {
+            bail!("{}: the robot has no tip link and the problem no goal_pose", a.problem.display())
+        };
+        let mut poses = robot.new_poses();
+        robot.fk(&p.goal, &mut poses)?;
+        let goal_pose = *poses.world_from_link(tip);
+        let d = SafePlanSettings::default();
+        let settings = SafePlanSettings {
+            risk_budget: a.risk,
+            bound: if a.risk_bound == BoundArg::Exact { RiskBound::Exact } else { RiskBound::Logistic },
+            waypoint_spacing_rad: a.spacing.unwrap_or(d.waypoint_spacing_rad),
+            trust_region: a.trust_region.unwrap_or(d.trust_region),
+            risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
+            ..d
+        };
+        let out = plan_safe(&robot, &model, &spheres, &p.noise_free, &rrt.path, tip, &goal_pose, &settings);
+        let mut t = out.ccik_step_times_s.clone();
+        t.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));
+        file.ccik_median_s = t.get(t.len() / 2).copied();
+        file.waypoints = out.path.clone();
+        file.risk_bound = Some(out.risk_bound);
+        file.waypoint_risk = out.waypoint_risk.clone();
+        file.status = snake(&out.status);
+        file.final_position_error_m = Some(out.final_position_error_m);
+        file.final_orientation_error_rad = Some(out.final_orientation_error_rad);
+        file.path_length_rad = path_length(&out.path);
+        file.timings_s.insert("model".into(), out.model_time_s);
+        file.timings_s.insert("ccik".into(), out.ccik_time_s);
+        file.timings_s.insert("safe_plan".into(), out.total_time_s);
+    }
+    file.timings_s.insert("total".into(), t0.elapsed().as_secs_f64());
+    let text = serde_json::to_string_pretty(&file)?;
+    ssdf_model::write_atomic(&a.out, text.as_bytes())?;
+    if a.json {
+        println!("{text}");
+    } else {
+        eprintln!(
+            "{}: {} — {} waypoints, {:.2} rad{}, {:.3} s",
+            a.problem.display(),
+            file.status,
+            file.waypoints.len(),
+            file.path_length_rad,
+            file.risk_bound.map(|r| format!(", risk bound {r:.4}")).unwrap_or_default(),
+            file.timings_s["total"]
+        );
+    }
+    Ok(file)
+}

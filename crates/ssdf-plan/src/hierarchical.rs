@@ -1,0 +1,437 @@
+//! The chance-constrained hierarchical planner (Alg. 1): a candidate path is densified into
+//! waypoints; for each waypoint a CCIK step (Prob. 2, solved by [`crate::ccik`]) moves the robot
+//! toward the next candidate waypoint's tip pose with all remaining risk available; the risk it
+//! uses is subtracted; after the candidate's end, steps continue toward the goal pose until the
+//! tip reaches it. The path risk bound is the sum of the waypoint bounds (Boole's inequality).
+//!
+//! Per step:
+//! * **Culling** (exact robot geometry, observed centres): a (link, sphere) pair is dropped when
+//!   x_cull = (d_geo − r − reach_k − ε_model)/σ_cull ≥ `cull_sigmas`, where reach_k bounds how
+//!   far any point of link k can move inside the trust box (first order in each joint, from the
+//!   joint axes and the link's bounding sphere), ε_model = 5 cm bounds the network's distance
+//!   error and σ_cull = 3 cm its σ; the dropped pairs add Σ G(x_cull) to the step's risk.
+//! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
+//!   waypoint's bound is the larger of the linearised bound from its step and the Boole sum of
+//!   the fresh evaluation.
+//! * **Noise-free obstacles** enter as linearised deterministic constraints on the robot's
+//!   shapes (bounding spheres) near them: d + ∇dᵀΔq ≥ margin.
+
+use std::time::Instant;
+
+use nalgebra::{DMatrix, Isometry3, Matrix6xX, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+use ssdf_model::{DistanceEval, DistanceModel};
+use ssdf_robot::{JointKind, LinkPoses, RobotModel};
+use ssdf_scene::Obstacle;
+
+use crate::ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikStatus, RiskPair};
+use crate::tail::RiskBound;
+
+/// Settings of the hierarchical planner.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct SafePlanSettings {
+    /// Path risk budget Δ (the paper: 0.1).
+    pub risk_budget: f64,
+    /// Candidate path waypoint spacing after densification (rad, joint-space norm).
+    pub waypoint_spacing_rad: f64,
+    /// Trust region: |Δq_i| ≤ this per step (rad or m).
+    pub trust_region: f64,
+    /// Q = joint_weight · I.
+    pub joint_weight: f64,
+    /// D weight of the position slack (per m²).
+    pub position_weight: f64,
+    /// D weight of the orientation slack (per rad²).
+    pub orientation_weight: f64,
+    /// h: weight of the step's risk in the objective.
+    pub risk_weight: f64,
+    /// Per-pair risk bound.
+    pub bound: RiskBound,
+    /// Culling threshold in units of σ_cull.
+    pub cull_sigmas: f64,
+    /// Clearance kept from noise-free obstacles (m).
+    pub obstacle_margin_m: f64,
+    /// Goal position tolerance of the tip (m).
+    pub goal_position_tolerance_m: f64,
+    /// Goal orientation tolerance (rad).
+    pub goal_orientation_tolerance_rad: f64,
+    /// Steps allowed after the candidate's end to reach the goal pose.
+    pub max_goal_steps: usize,
+    /// The CCIK solver's settings.
+    pub ccik: CcikSettings,
+}
+
+impl Default for SafePlanSettings {
+    fn default() -> Self {
+        Self {
+            risk_budget: 0.1,
+            waypoint_spacing_rad: 0.05,
+            trust_region: 0.1,
+            joint_weight: 1.0,
+            position_weight: 1000.0,
+            orientation_weight: 100.0,
+            risk_weight: 1.0,
+            bound: RiskBound::Exact,
+            cull_sigmas: 6.0,
+            obstacle_margin_m: 0.0,
+            goal_position_tolerance_m: 1e-3,
+            goal_orientation_tolerance_rad: 0.01,
+            max_goal_steps: 60,
+            ccik: CcikSettings::default(),
+        }
+    }
+}
+
+/// Planner status.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafePlanStatus {
+    /// A path within the risk budget reaching the goal pose.
+    Solved,
+    /// A CCIK step had no solution within the remaining budget.
+    Infeasible,
+    /// The steps ended without the tip reaching the goal pose.
+    GoalNotReached,
+}
+
+/// Result, statistics and timings.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SafePlanOutcome {
+    /// Status.
+    pub status: SafePlanStatus,
+    /// The safe path (waypoints, planning-group order), start first.
+    pub path: Vec<Vec<f64>>,
+    /// Risk bound of each waypoint (same length as `path`).
+    pub waypoint_risk: Vec<f64>,
+    /// Σ waypoint_risk.
+    pub risk_bound: f64,
+    /// Index of the failing step, if infeasible.
+    pub failed_step: Option<usize>,
+    /// Final tip position error (m).
+    pub final_position_error_m: f64,
+    /// Final tip orientation error (rad).
+    pub final_orientation_error_rad: f64,
+    /// CCIK steps solved.
+    pub steps: usize,
+    /// Time in the distance model (s).
+    pub model_time_s: f64,
+    /// Time in the CCIK solver (s).
+    pub ccik_time_s: f64,
+    /// Per-step CCIK times (s).
+    pub ccik_step_times_s: Vec<f64>,
+    /// Total time (s).
+    pub total_time_s: f64,
+    /// Mean (link, sphere) pairs per step after culling.
+    pub mean_pairs_per_step: f64,
+}
+
+/// Densifies a path so consecutive waypoints are at most `spacing` apart.
+pub fn densify(path: &[Vec<f64>], spacing: f64) -> Vec<Vec<f64>> {
+    let mut out = vec![path[0].clone()];
+    for w in path.windows(2) {
+        let d = w[0].iter().zip(&w[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        let n = ((d / spacing).ceil() as usize).max(1);
+        for i in 1..=n {
+            let t = i as f64 / n as f64;
+            out.push(w[0].iter().zip(&w[1]).map(|(a, b)| a + t * (b - a)).collect());
+        }
+    }
+    out
+}
+
+/// Pose error [Δposition; rotation vector] from `current` to `target`.
+fn pose_error(current: &Isometry3<f64>, target: &Isometry3<f64>) -> [f64; 6] {
+    let dp = target.translation.vector - current.translation.vector;
+    let dr = (target.rotation * current.rotation.inverse()).scaled_axis();
+    [dp.x, dp.y, dp.z, dr.x, dr.y, dr.z]
+}
+
+struct Step {
+    pairs: Vec<RiskPair>,
+    culled_mass: f64,
+    fresh_risk: f64,
+}
+
+struct Planner<'a> {
+    robot: &'a RobotModel,
+    model: &'a dyn DistanceModel,
+    spheres: &'a [([f64; 3], f64)],
+    noise_free: &'a [Obstacle],
+    s: &'a SafePlanSettings,
+    links: Vec<usize>,
+    model_time: f64,
+}
+
+impl Planner<'_> {
+    /// Upper bound on how far any point of each distance link moves in the trust box.
+    fn reach(&self, poses: &LinkPoses) -> Vec<f64> {
+        let tr = self.s.trust_region;
+        self.links
+            .iter()
+            .map(|&l| {
+                let w = poses.world_from_link(l);
+                let (c, rho) = bounding(self.robot, l);
+                let c = w * c;
+                let mut reach = 0.0;
+                let mut cur = self.robot.links()[l].parent_joint;
+                while let Some(j) = cur {
+                    let joint = &self.robot.joints()[j];
+                    if self.robot.group().contains(&j) {
+                        reach += match joint.kind {
+                            JointKind::Prismatic => tr,
+                            JointKind::Revolute | JointKind::Continuous => {
+                                let o = poses.world_from_link(joint.parent) * joint.parent_from_joint;
+                                tr * ((c - Point3::from(o.translation.vector)).norm() + rho)
+                            }
+                            JointKind::Fixed => 0.0,
+                        };
+                    }
+                    cur = self.robot.links()[joint.parent].parent_joint;
+                }
+                reach
+            })
+            .collect()
+    }
+
+    fn evaluate(&mut self, q: &[f64], poses: &LinkPoses) -> Step {
+        let reach = self.reach(poses);
+        let k = self.links.len();
+        let bound = self.s.bound;
+        let mut culled_mass = 0.0;
+        let mut keep: Vec<(usize, Vec<bool>)> = Vec::new();
+        for (si, (c, r)) in self.spheres.iter().enumerate() {
+            let p = Point3::from(*c);
+            let mut mask = vec![false; k];
+            let mut any = false;
+            for (j, &l) in self.links.iter().enumerate() {
+                let d = self.robot.signed_distance(poses, l, &p);
+                let x = (d - r - reach[j] - 0.05) / 0.03;
+                if x >= self.s.cull_sigmas {
+                    culled_mass += bound.value(x);
+                } else {
+                    mask[j] = true;
+                    any = true;
+                }
+            }
+            if any {
+                keep.push((si, mask));
+            }
+        }
+        let pts: Vec<[f64; 3]> = keep.iter().map(|(si, _)| self.spheres[*si].0).collect();
+        let mut e = DistanceEval::default();
+        let t0 = Instant::now();
+        if !pts.is_empty() {
+            self.model.eval_points(q, &pts, &mut e).expect("model evaluation on validated inputs");
+        }
+        self.model_time += t0.elapsed().as_secs_f64();
+        let mut pairs = Vec::new();
+        for (row, (si, mask)) in keep.iter().enumerate() {
+            let r = self.spheres[*si].1;
+            for (j, &m) in mask.iter().enumerate() {
+                if m {
+                    pairs.push(RiskPair {
+                        margin_m: e.mean(row, j) - r,
+                        sigma_m: e.std(row, j).max(1e-6),
+                        grad: e.dmean_dq(row, j).to_vec(),
+                    });
+                }
+            }
+        }
+        let fresh_risk = boole_sum(&pairs, bound, &vec![0.0; q.len()]) + culled_mass;
+        Step { pairs, culled_mass, fresh_risk }
+    }
+
+    /// Linearised noise-free obstacle rows aᵀΔq ≤ c for robot shapes near them.
+    fn obstacle_rows(&self, poses: &LinkPoses, reach_all: f64) -> Vec<(Vec<f64>, f64)> {
+        let n = self.robot.dof();
+        let mut rows = Vec::new();
+        let mut jac = Matrix6xX::zeros(n);
+        for (l, link) in self.robot.links().iter().enumerate() {
+            let w = poses.world_from_link(l);
+            for shape in &link.shapes {
+                let (c, r) = shape.bounding_sphere_in_link();
+                let c = w * c;
+                for o in self.noise_free {
+                    let d = o.signed_distance(&c) - r;
+                    if d > 0.05 + reach_all {
+                        continue;
+                    }
+                    let h = 1e-6;
+                    let grad_x = Vector3::new(
+                        o.signed_distance(&(c + Vector3::x() * h)) - o.signed_distance(&(c - Vector3::x() * h)),
+                        o.signed_distance(&(c + Vector3::y() * h)) - o.signed_distance(&(c - Vector3::y() * h)),
+                        o.signed_distance(&(c + Vector3::z() * h)) - o.signed_distance(&(c - Vector3::z() * h)),
+                    ) / (2.0 * h);
+                    self.robot.jacobian(poses, l, &c, &mut jac);
+                    let a: Vec<f64> = (0..n).map(|i| -(0..3).map(|k| grad_x[k] * jac[(k, i)]).sum::<f64>()).collect();
+                    if a.iter().all(|v| v.abs() < 1e-12) {
+                        continue; // a shape that no group joint moves
+                    }
+                    rows.push((a, d - self.s.obstacle_margin_m));
+                }
+            }
+        }
+        rows
+    }
+}
+
+fn bounding(robot: &RobotModel, link: usize) -> (Point3<f64>, f64) {
+    let shapes = &robot.links()[link].shapes;
+    if shapes.is_empty() {
+        return (Point3::origin(), 0.0);
+    }
+    let c = shapes.iter().fold(Vector3::zeros(), |a, s| a + s.bounding_sphere_in_link().0.coords) / shapes.len() as f64;
+    let c = Point3::from(c);
+    let r = shapes
+        .iter()
+        .map(|s| (s.bounding_sphere_in_link().0 - c).norm() + s.bounding_sphere_in_link().1)
+        .fold(0.0, f64::max);
+    (c, r)
+}
+
+/// Runs Alg. 1. `spheres` are the sensed spheres (observed centre, radius); `tip` the IK link;
+/// `goal_pose` the tip's target at the end; `candidate` a collision-free path from the start.
+#[allow(clippy::too_many_arguments)]
+pub fn plan_safe(
+    robot: &RobotModel,
+    model: &dyn DistanceModel,
+    spheres: &[([f64; 3], f64)],
+    noise_free: &[Obstacle],
+    candidate: &[Vec<f64>],
+    tip: usize,
+    goal_pose: &Isometry3<f64>,
+    settings: &SafePlanSettings,
+) -> SafePlanOutcome {
+    let t_total = Instant::now();
+    let n = robot.dof();
+    let mut planner = Planner {
+        robot,
+        model,
+        spheres,
+        noise_free,
+        s: settings,
+        links: robot.distance_links().to_vec(),
+        model_time: 0.0,
+    };
+    let way = densify(candidate, settings.waypoint_spacing_rad);
+    let bounds = robot.group_bounds();
+    let limited: Vec<bool> = robot.group().iter().map(|&j| robot.joints()[j].limits.is_some()).collect();
+    let mut poses = robot.new_poses();
+    let mut target_poses = robot.new_poses();
+    let mut jac = Matrix6xX::zeros(n);
+    let mut q = way[0].clone();
+    let mut path = vec![q.clone()];
+    let mut waypoint_risk = vec![0.0];
+    let mut spent = 0.0;
+    let mut ccik_times = Vec::new();
+    let mut pairs_total = 0usize;
+    let d_diag = [
+        settings.position_weight,
+        settings.position_weight,
+        settings.position_weight,
+        settings.orientation_weight,
+        settings.orientation_weight,
+        settings.orientation_weight,
+    ];
+    let mut status = SafePlanStatus::GoalNotReached;
+    let mut failed_step = None;
+    let total_steps = way.len() - 1 + settings.max_goal_steps;
+    let mut err = [0.0; 6];
+    for step in 0..total_steps {
+        robot.fk_unchecked(&q, &mut poses);
+        let ev = planner.evaluate(&q, &poses);
+        pairs_total += ev.pairs.len();
+        // The current waypoint's own risk under a fresh evaluation (Boole sum at Δq = 0).
+        let last = waypoint_risk.len() - 1;
+        if ev.fresh_risk > waypoint_risk[last] {
+            spent += ev.fresh_risk - waypoint_risk[last];
+            waypoint_risk[last] = ev.fresh_risk;
+        }
+        // Target: the next candidate waypoint's tip pose, then the goal pose.
+        let target = if step + 1 < way.len() {
+            robot.fk_unchecked(&way[step + 1], &mut target_poses);
+            *target_poses.world_from_link(tip)
+        } else {
+            *goal_pose
+        };
+        err = pose_error(poses.world_from_link(tip), goal_pose);
+        let pos_err = (err[0] * err[0] + err[1] * err[1] + err[2] * err[2]).sqrt();
+        let rot_err = (err[3] * err[3] + err[4] * err[4] + err[5] * err[5]).sqrt();
+        if step + 1 >= way.len()
+            && pos_err <= settings.goal_position_tolerance_m
+            && rot_err <= settings.goal_orientation_tolerance_rad
+        {
+            status = SafePlanStatus::Solved;
+            break;
+        }
+        let remaining = settings.risk_budget - spent;
+        if remaining <= 0.0 {
+            status = SafePlanStatus::Infeasible;
+            failed_step = Some(step);
+            break;
+        }
+        let b = pose_error(poses.world_from_link(tip), &target);
+        let p_tip = Point3::from(poses.world_from_link(tip).translation.vector);
+        robot.jacobian(&poses, tip, &p_tip, &mut jac);
+        let j = DMatrix::from_column_slice(6, n, jac.as_slice());
+        let (p_quad, p_lin) = CcikProblem::tracking(&vec![settings.joint_weight; n], &d_diag, &j, &b);
+        let mut lower = vec![0.0; n];
+        let mut upper = vec![0.0; n];
+        for i in 0..n {
+            let tr = settings.trust_region;
+            if limited[i] {
+                lower[i] = (-tr).max(bounds[i].0 - q[i]).min(-1e-9);
+                upper[i] = tr.min(bounds[i].1 - q[i]).max(1e-9);
+            } else {
+                lower[i] = -tr;
+                upper[i] = tr;
+            }
+        }
+        let reach_all = settings.trust_region * 2.0;
+        let rows = planner.obstacle_rows(&poses, reach_all);
+        let prob = CcikProblem {
+            p_quad,
+            p_lin,
+            h: settings.risk_weight,
+            pairs: ev.pairs,
+            lower,
+            upper,
+            rows,
+            budget: (remaining - ev.culled_mass).max(0.0),
+            bound: settings.bound,
+        };
+        let t0 = Instant::now();
+        let sol = solve_ccik(&prob, &settings.ccik);
+        ccik_times.push(t0.elapsed().as_secs_f64());
+        if sol.status == CcikStatus::Infeasible {
+            status = SafePlanStatus::Infeasible;
+            failed_step = Some(step);
+            break;
+        }
+        for (qi, d) in q.iter_mut().zip(&sol.dq) {
+            *qi += d;
+        }
+        let risk = sol.risk + ev.culled_mass;
+        spent += risk;
+        path.push(q.clone());
+        waypoint_risk.push(risk);
+    }
+    robot.fk_unchecked(&q, &mut poses);
+    err = if path.is_empty() { err } else { pose_error(poses.world_from_link(tip), goal_pose) };
+    let steps = ccik_times.len();
+    SafePlanOutcome {
+        status,
+        risk_bound: waypoint_risk.iter().sum(),
+        path,
+        waypoint_risk,
+        failed_step,
+        final_position_error_m: (err[0] * err[0] + err[1] * err[1] + err[2] * err[2]).sqrt(),
+        final_orientation_error_rad: (err[3] * err[3] + err[4] * err[4] + err[5] * err[5]).sqrt(),
+        steps,
+        model_time_s: planner.model_time,
+        ccik_time_s: ccik_times.iter().sum(),
+        ccik_step_times_s: ccik_times,
+        total_time_s: t_total.elapsed().as_secs_f64(),
+        mean_pairs_per_step: pairs_total as f64 / (steps.max(1)) as f64,
+    }
+}
