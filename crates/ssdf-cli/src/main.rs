@@ -5,6 +5,7 @@
 mod dataset_cmd;
 mod model_cmd;
 mod plan_cmd;
+mod risk_cmd;
 mod robot_cmd;
 mod scene_cmd;
 mod train_cmd;
@@ -33,6 +34,8 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// Plan: the proposed chance-constrained planner or the inflated RRT-Connect baseline.
     Plan(plan_cmd::PlanArgs),
+    /// Monte-Carlo collision risk of a planned path.
+    Risk(risk_cmd::RiskArgs),
     /// Query or evaluate a trained stochastic SDF.
     #[command(subcommand)]
     Model(model_cmd::ModelCommand),
@@ -47,6 +50,7 @@ fn main() {
         Command::Train(args) => train_cmd::run(args),
         Command::Model(cmd) => model_cmd::run(cmd),
         Command::Plan(args) => plan_cmd::run(args).map(|_| ()),
+        Command::Risk(args) => risk_cmd::run(args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

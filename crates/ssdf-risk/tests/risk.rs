@@ -1,0 +1,84 @@
+//! Monte-Carlo risk against independent references: an analytic case (a sphere near a huge
+//! robot sphere: P ≈ Q(d/σ)), the independent per-sphere estimator on real planned paths, and
+//! a naive brute-force sampler without culling.
+
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use ssdf_plan::{rrt_connect, RrtSettings, RrtStatus};
+use ssdf_risk::{mc_risk, path_states, per_sphere_risk, wilson95, RiskSettings};
+use ssdf_robot::RobotModel;
+use ssdf_scene::{generate, CollisionWorld, GenerateOutcome, GeneratorSettings};
+
+fn within(a: &ssdf_risk::RiskEstimate, b: &ssdf_risk::RiskEstimate) -> bool {
+    // Intervals overlap.
+    a.ci95[0] <= b.ci95[1] && b.ci95[0] <= a.ci95[1]
+}
+
+#[test]
+fn estimators_agree_on_planned_paths_and_with_brute_force() {
+    let robot = RobotModel::fetch();
+    let mut checked = 0;
+    for seed in [0u64, 1, 4] {
+        let GenerateOutcome::Generated(p, _) = generate(&robot, seed, &GeneratorSettings::default()) else { panic!() };
+        let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let out = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+        if out.status != RrtStatus::Solved {
+            continue;
+        }
+        let s = RiskSettings { samples: 4000, seed: 3, ..Default::default() };
+        let sigma = p.sensing.sigma_m();
+        let a = mc_risk(&robot, &p.noise_free, &p.sphere_list(), sigma, &out.path, &s);
+        let b = per_sphere_risk(&robot, &p.noise_free, &p.sphere_list(), sigma, &out.path, &s);
+        assert!(within(&a, &b), "seed {seed}: scene {:?} vs per-sphere {:?}", a, b);
+        assert!(a.culled_tail_bound < 1e-9);
+        // Brute force: sample every sphere, check every state with the collision world.
+        let states = path_states(&out.path);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+        let mut poses = robot.new_poses();
+        let n = 300;
+        let mut k = 0;
+        for _ in 0..n {
+            let sampled: Vec<([f64; 3], f64)> = p
+                .sphere_list()
+                .iter()
+                .map(|(c, r)| {
+                    let e: [f64; 3] = std::array::from_fn(|_| {
+                        sigma * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut rng)
+                    });
+                    ([c[0] + e[0], c[1] + e[1], c[2] + e[2]], *r)
+                })
+                .collect();
+            let w = CollisionWorld::new(&p.noise_free, &sampled, 0.0);
+            if states.iter().any(|q| !w.config_valid(&robot, q, &mut poses)) {
+                k += 1;
+            }
+        }
+        let bf = wilson95(k, n);
+        assert!(bf[0] <= a.ci95[1] && a.ci95[0] <= bf[1], "seed {seed}: brute force {k}/{n} vs {:?}", a);
+        eprintln!(
+            "seed {seed}: MC risk {:.4} {:?}, per-sphere {:.4} {:?}, brute force {k}/{n}",
+            a.risk, a.ci95, b.risk, b.ci95
+        );
+        checked += 1;
+    }
+    assert!(checked >= 2);
+}
+
+#[test]
+fn analytic_half_space_case() {
+    // A robot made of one huge sphere (R = 50 m) at the origin: a sensed sphere (r = 1 cm)
+    // observed with its surface 2 cm outside collides when its noise along the normal exceeds
+    // 2 cm: P = Q(1) = 0.158655 (curvature effect ~σ²/R, negligible).
+    let urdf = r#"<robot name="ball"><link name="b"><collision><geometry><sphere radius="50"/></geometry></collision></link>
+      <link name="c"/><joint name="j" type="prismatic"><parent link="b"/><child link="c"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#;
+    let robot = RobotModel::from_urdf_str(urdf, "ball", std::path::Path::new("."), &Default::default()).unwrap();
+    let spheres = [([50.0 + 0.01 + 0.02, 0.0, 0.0], 0.01)];
+    let path = vec![vec![0.0], vec![0.0]];
+    let s = RiskSettings { samples: 40_000, seed: 5, ..Default::default() };
+    let a = mc_risk(&robot, &[], &spheres, 0.02, &path, &s);
+    let want = 0.158_655_25;
+    assert!(a.ci95[0] <= want && want <= a.ci95[1], "{a:?}");
+    let b = per_sphere_risk(&robot, &[], &spheres, 0.02, &path, &s);
+    assert!(b.ci95[0] <= want && want <= b.ci95[1], "{b:?}");
+}
