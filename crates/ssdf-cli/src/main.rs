@@ -2,6 +2,7 @@
 //!
 //! This binary only parses arguments and formats output; the work lives in the library crates.
 
+mod bench_cmd;
 mod dataset_cmd;
 mod model_cmd;
 mod plan_cmd;
@@ -34,6 +35,8 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// Plan: the proposed chance-constrained planner or the inflated RRT-Connect baseline.
     Plan(plan_cmd::PlanArgs),
+    /// The paper's experiment: baselines and the proposed planner on a problem set.
+    Bench(bench_cmd::BenchArgs),
     /// Monte-Carlo collision risk of a planned path.
     Risk(risk_cmd::RiskArgs),
     /// Query or evaluate a trained stochastic SDF.
@@ -51,6 +54,7 @@ fn main() {
         Command::Model(cmd) => model_cmd::run(cmd),
         Command::Plan(args) => plan_cmd::run(args).map(|_| ()),
         Command::Risk(args) => risk_cmd::run(args),
+        Command::Bench(args) => bench_cmd::run(args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

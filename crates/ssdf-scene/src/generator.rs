@@ -279,8 +279,10 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
     GenerateOutcome::Failed { tries: settings.max_tries, last_reason }
 }
 
-/// Builds a problem from MotionBenchMaker files: objects whose id starts with `table` are
-/// noise-free, all others are sensed (sphere-covered, centres perturbed with `seed`).
+/// Builds a problem from MotionBenchMaker files: objects whose id starts with `table` and the
+/// grasp target `Can1` are noise-free (as in the generator, see
+/// [`GeneratorSettings::target_sensed`]); all others are sensed (sphere-covered, centres
+/// perturbed with `seed`).
 pub fn from_mbm(
     robot: &RobotModel,
     scene: &std::path::Path,
@@ -292,7 +294,7 @@ pub fn from_mbm(
     let objects = crate::mbm::read_scene(scene)?;
     let (start, goal) = crate::mbm::read_request(request, robot)?;
     let (noise_free, sensed): (Vec<Obstacle>, Vec<Obstacle>) =
-        objects.into_iter().partition(|o| o.name.starts_with("table"));
+        objects.into_iter().partition(|o| o.name.starts_with("table") || o.name == "Can1");
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let spheres = sense(&sensed, covering, sigma_m, &mut rng);
     let goal_pose = robot.tip_link().map(|tip| {

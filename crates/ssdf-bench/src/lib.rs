@@ -1,0 +1,353 @@
+//! # ssdf-bench
+//!
+//! The paper's experiment (§V-B): for every problem, RRT-Connect on the sensed spheres inflated
+//! by 0 / 20 / 40 / 60 % and the proposed planner (Δ = 0.1); per method and problem: success,
+//! end-effector displacement, joint-space length, Monte-Carlo risk with its interval, the risk
+//! bound and the candidate's risk (proposed), planning time by phase, seed. Writes `raw.csv`,
+//! `summary.md` (Table I layout with the paper's numbers beside ours), `risk_cdf.png` (Fig. 4) and
+//! `calibration.png` (bound vs Monte-Carlo risk).
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use nalgebra::Point3;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use ssdf_model::DistanceModel;
+use ssdf_plan::{path_length, plan_safe, rrt_connect, RrtSettings, RrtStatus, SafePlanSettings, SafePlanStatus};
+use ssdf_risk::{mc_risk, path_states, RiskSettings};
+use ssdf_robot::RobotModel;
+use ssdf_scene::{CollisionWorld, Problem};
+use ssdf_viz::{plot_panels, Panel, Series, BLUE, GREEN, ORANGE, PURPLE, RED};
+
+/// Errors while writing results.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// A file could not be written.
+    #[error("{path}: {message}")]
+    Write {
+        /// The file.
+        path: String,
+        /// The problem.
+        message: String,
+    },
+}
+
+/// Benchmark settings.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct BenchSettings {
+    /// Inflations of the baselines.
+    pub inflations: Vec<f64>,
+    /// Risk budget of the proposed planner.
+    pub risk_budget: f64,
+    /// Monte-Carlo samples per path.
+    pub mc_samples: usize,
+    /// Seed of planners and Monte-Carlo (each row records its own).
+    pub seed: u64,
+    /// Run the proposed planner.
+    pub proposed: bool,
+}
+
+impl Default for BenchSettings {
+    fn default() -> Self {
+        Self { inflations: vec![0.0, 0.2, 0.4, 0.6], risk_budget: 0.1, mc_samples: 20_000, seed: 0, proposed: true }
+    }
+}
+
+/// One (problem, method) row.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Row {
+    /// Problem name.
+    pub problem: String,
+    /// `inflated_0`, `inflated_20`, ..., `proposed`.
+    pub method: String,
+    /// Status string of the planner.
+    pub status: String,
+    /// Success (a path reaching the goal).
+    pub success: bool,
+    /// Tip path length (m).
+    pub ee_displacement_m: f64,
+    /// Joint-space path length (rad).
+    pub path_length_rad: f64,
+    /// Monte-Carlo risk.
+    pub mc_risk: f64,
+    /// Its 95 % interval.
+    pub mc_ci_lo: f64,
+    /// Its 95 % interval.
+    pub mc_ci_hi: f64,
+    /// Risk bound (proposed).
+    pub risk_bound: f64,
+    /// Monte-Carlo risk of the candidate (proposed).
+    pub initial_risk: f64,
+    /// Candidate planning + simplification time (s).
+    pub time_candidate_s: f64,
+    /// Time in the safe planner (s).
+    pub time_safe_s: f64,
+    /// Total planning time (s).
+    pub time_total_s: f64,
+    /// Seed.
+    pub seed: u64,
+}
+
+fn snake<T: Serialize>(v: &T) -> String {
+    serde_json::to_value(v).ok().and_then(|x| x.as_str().map(str::to_string)).unwrap_or_default()
+}
+
+fn ee_displacement(robot: &RobotModel, path: &[Vec<f64>]) -> f64 {
+    let Some(tip) = robot.tip_link() else { return f64::NAN };
+    let mut poses = robot.new_poses();
+    let mut prev: Option<Point3<f64>> = None;
+    let mut total = 0.0;
+    for q in path_states(path) {
+        robot.fk_unchecked(&q, &mut poses);
+        let p = Point3::from(poses.world_from_link(tip).translation.vector);
+        if let Some(pp) = prev {
+            total += (p - pp).norm();
+        }
+        prev = Some(p);
+    }
+    total
+}
+
+/// Runs every method on one problem.
+pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Problem, s: &BenchSettings) -> Vec<Row> {
+    let spheres = p.sphere_list();
+    let sigma = p.sensing.sigma_m();
+    let mc = RiskSettings { samples: s.mc_samples, seed: s.seed, ..Default::default() };
+    let mut rows = Vec::new();
+    let mut candidate0: Option<(Vec<Vec<f64>>, f64)> = None;
+    for &inf in &s.inflations {
+        let t0 = Instant::now();
+        let world = CollisionWorld::new(&p.noise_free, &spheres, inf);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed);
+        let out = rrt_connect(robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+        let t = t0.elapsed().as_secs_f64();
+        let ok = out.status == RrtStatus::Solved;
+        let est = ok.then(|| mc_risk(robot, &p.noise_free, &spheres, sigma, &out.path, &mc));
+        if inf == 0.0 && ok {
+            candidate0 = Some((out.path.clone(), est.as_ref().map(|e| e.risk).unwrap_or(f64::NAN)));
+        }
+        rows.push(Row {
+            problem: p.name.clone(),
+            method: format!("inflated_{}", (inf * 100.0).round() as i64),
+            status: snake(&out.status),
+            success: ok,
+            ee_displacement_m: if ok { ee_displacement(robot, &out.path) } else { f64::NAN },
+            path_length_rad: if ok { path_length(&out.path) } else { f64::NAN },
+            mc_risk: est.as_ref().map(|e| e.risk).unwrap_or(f64::NAN),
+            mc_ci_lo: est.as_ref().map(|e| e.ci95[0]).unwrap_or(f64::NAN),
+            mc_ci_hi: est.as_ref().map(|e| e.ci95[1]).unwrap_or(f64::NAN),
+            risk_bound: f64::NAN,
+            initial_risk: f64::NAN,
+            time_candidate_s: t,
+            time_safe_s: 0.0,
+            time_total_s: t,
+            seed: s.seed,
+        });
+    }
+    if let (true, Some(model)) = (s.proposed, model) {
+        let t_cand = rows.iter().find(|r| r.method == "inflated_0").map(|r| r.time_candidate_s).unwrap_or(0.0);
+        let mut row = Row {
+            problem: p.name.clone(),
+            method: "proposed".into(),
+            status: "no_candidate".into(),
+            success: false,
+            ee_displacement_m: f64::NAN,
+            path_length_rad: f64::NAN,
+            mc_risk: f64::NAN,
+            mc_ci_lo: f64::NAN,
+            mc_ci_hi: f64::NAN,
+            risk_bound: f64::NAN,
+            initial_risk: f64::NAN,
+            time_candidate_s: t_cand,
+            time_safe_s: 0.0,
+            time_total_s: t_cand,
+            seed: s.seed,
+        };
+        if let (Some((cand, init)), Some(tip)) = (candidate0, robot.tip_link()) {
+            let mut poses = robot.new_poses();
+            robot.fk_unchecked(&p.goal, &mut poses);
+            let goal_pose = *poses.world_from_link(tip);
+            let settings = SafePlanSettings { risk_budget: s.risk_budget, ..Default::default() };
+            let out = plan_safe(robot, model, &spheres, &p.noise_free, &cand, tip, &goal_pose, &settings);
+            row.initial_risk = init;
+            row.status = snake(&out.status);
+            row.success = out.status == SafePlanStatus::Solved;
+            row.risk_bound = out.risk_bound;
+            row.time_safe_s = out.total_time_s;
+            row.time_total_s = t_cand + out.total_time_s;
+            if out.path.len() >= 2 {
+                let est = mc_risk(robot, &p.noise_free, &spheres, sigma, &out.path, &mc);
+                row.mc_risk = est.risk;
+                row.mc_ci_lo = est.ci95[0];
+                row.mc_ci_hi = est.ci95[1];
+                row.ee_displacement_m = ee_displacement(robot, &out.path);
+                row.path_length_rad = path_length(&out.path);
+            }
+        }
+        rows.push(row);
+    }
+    rows
+}
+
+fn mean_sd(v: &[f64]) -> (f64, f64, usize) {
+    let x: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if x.is_empty() {
+        return (f64::NAN, f64::NAN, 0);
+    }
+    let m = x.iter().sum::<f64>() / x.len() as f64;
+    let sd = (x.iter().map(|a| (a - m).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+    (m, sd, x.len())
+}
+
+/// The paper's Table I (mean ± sd): EE displacement, path length, path risk, planning time.
+pub const PAPER_TABLE: [(&str, &str); 5] = [
+    ("inflated_0", "2.32 ± 0.82 | 7.91 ± 2.53 | 0.60 ± 0.33 | 3.51 ± 10.42"),
+    ("inflated_20", "2.39 ± 0.76 | 8.34 ± 2.74 | 0.48 ± 0.29 | 3.61 ± 9.55"),
+    ("inflated_40", "2.33 ± 0.79 | 8.27 ± 2.86 | 0.42 ± 0.26 | 5.85 ± 13.73"),
+    ("inflated_60", "2.38 ± 0.85 | 8.57 ± 3.18 | 0.28 ± 0.25 | 5.69 ± 12.95"),
+    ("proposed", "2.16 ± 0.60 | 6.93 ± 2.26 | 0.01 ± 0.02 | 150.63 ± 55.38"),
+];
+
+/// Writes raw.csv, summary.md, risk_cdf.png and calibration.png into `dir`.
+pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), BenchError> {
+    let werr = |p: &Path, e: String| BenchError::Write { path: p.display().to_string(), message: e };
+    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed\n");
+    for r in rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+            r.problem,
+            r.method,
+            r.status,
+            r.success,
+            r.ee_displacement_m,
+            r.path_length_rad,
+            r.mc_risk,
+            r.mc_ci_lo,
+            r.mc_ci_hi,
+            r.risk_bound,
+            r.initial_risk,
+            r.time_candidate_s,
+            r.time_safe_s,
+            r.time_total_s,
+            r.seed
+        );
+    }
+    let p = dir.join("raw.csv");
+    std::fs::write(&p, csv).map_err(|e| werr(&p, e.to_string()))?;
+    let mut methods: Vec<String> = Vec::new();
+    for r in rows {
+        if !methods.contains(&r.method) {
+            methods.push(r.method.clone());
+        }
+    }
+    let mut md = format!(
+        "# Benchmark summary\n\n{header}\n\nMean ± sd over solved problems (success = a path reaching the goal).\n\n"
+    );
+    md.push_str("| method | success | EE disp. (m) | path length (rad) | MC path risk | planning time (s) | paper: EE disp. \\| length \\| risk \\| time |\n|---|---|---|---|---|---|---|\n");
+    for m in &methods {
+        let rs: Vec<&Row> = rows.iter().filter(|r| &r.method == m).collect();
+        let ok: Vec<&&Row> = rs.iter().filter(|r| r.success).collect();
+        let f = |g: &dyn Fn(&Row) -> f64| {
+            let (a, b, _) = mean_sd(&ok.iter().map(|r| g(r)).collect::<Vec<_>>());
+            format!("{a:.2} ± {b:.2}")
+        };
+        let paper = PAPER_TABLE.iter().find(|(k, _)| k == m).map(|(_, v)| *v).unwrap_or("—");
+        let _ = writeln!(
+            md,
+            "| {m} | {}/{} | {} | {} | {} | {} | {paper} |",
+            ok.len(),
+            rs.len(),
+            f(&|r| r.ee_displacement_m),
+            f(&|r| r.path_length_rad),
+            f(&|r| r.mc_risk),
+            f(&|r| r.time_total_s)
+        );
+    }
+    let prop: Vec<&Row> = rows.iter().filter(|r| r.method == "proposed").collect();
+    if !prop.is_empty() {
+        let statuses: Vec<String> = prop.iter().map(|r| r.status.clone()).collect();
+        let mut counts: Vec<(String, usize)> = Vec::new();
+        for st in statuses {
+            match counts.iter_mut().find(|(k, _)| *k == st) {
+                Some(c) => c.1 += 1,
+                None => counts.push((st, 1)),
+            }
+        }
+        let _ = writeln!(
+            md,
+            "\nProposed planner statuses: {}.",
+            counts.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ")
+        );
+        let within = prop.iter().filter(|r| r.success && r.mc_ci_lo <= r.risk_bound).count();
+        let solved = prop.iter().filter(|r| r.success).count();
+        let _ = writeln!(md, "MC risk ≤ bound (within the 95 % interval) on {within} of {solved} solved problems.");
+    }
+    let p = dir.join("summary.md");
+    std::fs::write(&p, md).map_err(|e| werr(&p, e.to_string()))?;
+    let colors = [BLUE, ORANGE, GREEN, RED, PURPLE];
+    let mut cdf = Vec::new();
+    for (i, m) in methods.iter().enumerate() {
+        let mut v: Vec<f64> = rows.iter().filter(|r| &r.method == m && r.success).map(|r| r.mc_risk).collect();
+        v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+        let n = rows.iter().filter(|r| &r.method == m).count().max(1) as f64;
+        let mut pts = vec![(0.0, 0.0)];
+        for (k, x) in v.iter().enumerate() {
+            pts.push((*x, k as f64 / n));
+            pts.push((*x, (k + 1) as f64 / n));
+        }
+        pts.push((1.0, v.len() as f64 / n));
+        cdf.push(Series { label: m.clone(), points: pts, color: colors[i % colors.len()], dashed: false });
+    }
+    let p = dir.join("risk_cdf.png");
+    plot_panels(
+        &p,
+        &[Panel {
+            title: "empirical CDF of Monte-Carlo path risk (unsolved count as missing mass)".into(),
+            x_label: "path risk".into(),
+            y_label: "fraction of problems".into(),
+            series: cdf,
+        }],
+        1,
+        900,
+        600,
+    )
+    .map_err(|e| werr(&p, e.to_string()))?;
+    let cal: Vec<(f64, f64)> = prop
+        .iter()
+        .filter(|r| r.risk_bound.is_finite() && r.mc_risk.is_finite())
+        .map(|r| (r.risk_bound, r.mc_risk))
+        .collect();
+    let maxv = cal.iter().map(|(a, b)| a.max(*b)).fold(0.1f64, f64::max);
+    let p = dir.join("calibration.png");
+    plot_panels(
+        &p,
+        &[Panel {
+            title: "proposed: risk bound vs Monte-Carlo risk".into(),
+            x_label: "risk bound".into(),
+            y_label: "Monte-Carlo risk".into(),
+            series: vec![
+                Series {
+                    label: "y = x".into(),
+                    points: vec![(0.0, 0.0), (maxv, maxv)],
+                    color: (120, 120, 120),
+                    dashed: false,
+                },
+                Series {
+                    label: "problems".into(),
+                    points: if cal.is_empty() { vec![(0.0, 0.0)] } else { cal },
+                    color: PURPLE,
+                    dashed: true,
+                },
+            ],
+        }],
+        1,
+        700,
+        600,
+    )
+    .map_err(|e| werr(&p, e.to_string()))?;
+    Ok(())
+}

@@ -1,0 +1,143 @@
+//! `ssdf bench`: the paper's experiment on a problem set.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use ssdf_bench::{run_problem, write_outputs, BenchSettings};
+use ssdf_model::{DistanceModel, NeuralSdf};
+use ssdf_robot::RobotModel;
+use ssdf_scene::{from_mbm, generate, CoveringSettings, GenerateOutcome, GeneratorSettings, Problem};
+
+use crate::model_cmd::default_model_dir;
+
+/// Problem sets.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum Set {
+    /// Generated tabletop problems with the paper's perturbations (seeds 0..count).
+    Paper,
+    /// MotionBenchMaker table_pick (needs the shared problems or --mbm-dir).
+    MbmTablePick,
+    /// MotionBenchMaker table_under_pick.
+    MbmTableUnderPick,
+}
+
+/// Arguments of `ssdf bench`.
+///
+/// Example: ssdf bench --set paper --count 50 --out results/paper
+///          ssdf bench --set mbm-table-pick --count 10 --mbm-dir ../shared/benchmarks/motionbenchmaker-fetch --out results/mbm
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Problem set.
+    #[arg(long, value_enum, default_value_t = Set::Paper)]
+    set: Set,
+    /// Problems.
+    #[arg(long, default_value_t = 50)]
+    count: usize,
+    /// Risk budget of the proposed planner.
+    #[arg(long, default_value_t = 0.1)]
+    risk: f64,
+    /// Monte-Carlo samples per path.
+    #[arg(long, default_value_t = 20_000)]
+    samples: usize,
+    /// Seed of the planners and Monte-Carlo.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Model folder for the proposed planner (default: the shipped models/fetch).
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+    /// Skip the proposed planner (baselines only).
+    #[arg(long)]
+    no_proposed: bool,
+    /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
+    #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
+    mbm_dir: PathBuf,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+}
+
+/// Runs `ssdf bench`.
+pub fn run(a: BenchArgs) -> Result<()> {
+    if a.count == 0 || a.samples == 0 {
+        bail!("--count and --samples must be at least 1");
+    }
+    let robot = RobotModel::fetch();
+    let model = if a.no_proposed {
+        None
+    } else {
+        let dir = a.model.clone().unwrap_or_else(default_model_dir);
+        let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
+        m.check_robot(&robot)?;
+        Some(m)
+    };
+    let family = match a.set {
+        Set::MbmTablePick => Some("table_pick_fetch"),
+        Set::MbmTableUnderPick => Some("table_under_pick_fetch"),
+        Set::Paper => None,
+    };
+    if let Some(f) = family {
+        if !a.mbm_dir.join(f).is_dir() {
+            bail!(
+                "--mbm-dir {}: no {f}/ folder (pass the folder holding the MotionBenchMaker problems)",
+                a.mbm_dir.display()
+            );
+        }
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
+    let settings = BenchSettings {
+        risk_budget: a.risk,
+        mc_samples: a.samples,
+        seed: a.seed,
+        proposed: !a.no_proposed,
+        ..Default::default()
+    };
+    let bar = ProgressBar::new(a.count as u64);
+    bar.set_style(
+        ProgressStyle::with_template("bench [{bar:30}] {pos}/{len} problems ({eta} left)")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    let t0 = Instant::now();
+    let mut rows = Vec::new();
+    for i in 0..a.count {
+        let problem: Problem = match family {
+            None => match generate(&robot, i as u64, &GeneratorSettings::default()) {
+                GenerateOutcome::Generated(p, _) => *p,
+                GenerateOutcome::Failed { last_reason, .. } => bail!("generator seed {i}: {last_reason}"),
+            },
+            Some(f) => {
+                let d = a.mbm_dir.join(f);
+                from_mbm(
+                    &robot,
+                    &d.join(format!("scene{:04}.yaml", i + 1)),
+                    &d.join(format!("request{:04}.yaml", i + 1)),
+                    0.02,
+                    &CoveringSettings::default(),
+                    i as u64,
+                )?
+            }
+        };
+        rows.extend(run_problem(&robot, model.as_ref().map(|m| m as &dyn DistanceModel), &problem, &settings));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let header = format!(
+        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; {:.0} s in all on this machine.",
+        a.set,
+        a.count,
+        a.risk,
+        a.samples,
+        a.seed,
+        t0.elapsed().as_secs_f64()
+    );
+    write_outputs(&a.out, &rows, &header)?;
+    eprintln!(
+        "wrote raw.csv, summary.md, risk_cdf.png, calibration.png to {} ({:.0} s)",
+        a.out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
