@@ -121,3 +121,31 @@ fn from_mbm_imports_real_problems() {
     assert!(!dir.join("o.json").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn bench_writes_its_outputs() {
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-bench-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    ok(&ssdf(&[
+        "bench",
+        "--set",
+        "paper",
+        "--count",
+        "1",
+        "--samples",
+        "500",
+        "--no-proposed",
+        "--out",
+        dir.to_str().unwrap(),
+    ]));
+    let csv = std::fs::read_to_string(dir.join("raw.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    assert!(csv.lines().nth(1).unwrap().starts_with("tabletop-0000,inflated_0,"));
+    let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
+    assert!(md.contains("| inflated_60 |") && md.contains("0.60 ± 0.33"));
+    for f in ["risk_cdf.png", "calibration.png"] {
+        assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 5000, "{f}");
+    }
+    fails_with(&ssdf(&["bench", "--count", "0", "--out", dir.to_str().unwrap()]), "--count");
+    std::fs::remove_dir_all(&dir).ok();
+}
