@@ -42,6 +42,13 @@ pub enum SceneCommand {
         /// spheres is kept (1 = the first valid one).
         #[arg(long, default_value_t = 1)]
         goal_candidates: usize,
+        /// Largest distance a covering sphere may stick out beyond the true surface (m);
+        /// default: half its radius (1.5–2 cm).
+        #[arg(long)]
+        overshoot: Option<f64>,
+        /// Largest covering sphere radius (m).
+        #[arg(long, default_value_t = 0.04)]
+        max_sphere_radius: f64,
     },
     /// Turn a MotionBenchMaker scene + request into a problem (objects named table* are
     /// noise-free, the others are sphere-covered and sensed with noise).
@@ -122,7 +129,19 @@ pub fn load_problem(path: &Path) -> Result<(Problem, RobotModel)> {
 /// Runs a `scene` subcommand.
 pub fn run(cmd: SceneCommand) -> Result<()> {
     match cmd {
-        SceneCommand::Generate { seed, count, out, under_table, sigma, goal_candidates } => {
+        SceneCommand::Generate {
+            seed,
+            count,
+            out,
+            under_table,
+            sigma,
+            goal_candidates,
+            overshoot,
+            max_sphere_radius,
+        } => {
+            if !(max_sphere_radius.is_finite() && max_sphere_radius >= 0.01) {
+                bail!("--max-sphere-radius must be at least 0.01 m, got {max_sphere_radius}");
+            }
             if count == 0 {
                 bail!("--count must be at least 1");
             }
@@ -134,6 +153,11 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
                 start: if under_table { StartKind::UnderTable } else { StartKind::Tuck },
                 sigma_m: sigma,
                 goal_candidates,
+                covering: CoveringSettings {
+                    max_overshoot_m: overshoot,
+                    max_radius_m: max_sphere_radius,
+                    ..Default::default()
+                },
                 ..Default::default()
             };
             let single_file = count == 1 && out.extension().is_some_and(|e| e == "json");

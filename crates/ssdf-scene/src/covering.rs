@@ -29,11 +29,16 @@ pub struct CoveringSettings {
     pub min_radius_m: f64,
     /// Surface samples used to measure coverage.
     pub check_samples: usize,
+    /// Largest distance a sphere may stick out beyond the true surface (m); `None` = half the
+    /// radius. Smaller values give tighter coverings with more spheres (centres deeper, each
+    /// covering a smaller disk); a thin object limits the depth to its half-thickness.
+    #[serde(default)]
+    pub max_overshoot_m: Option<f64>,
 }
 
 impl Default for CoveringSettings {
     fn default() -> Self {
-        Self { max_radius_m: 0.04, min_radius_m: 0.01, check_samples: 4000 }
+        Self { max_radius_m: 0.04, min_radius_m: 0.01, check_samples: 4000, max_overshoot_m: None }
     }
 }
 
@@ -46,6 +51,15 @@ pub struct Covering {
     pub radii_m: Vec<f64>,
     /// Largest distance of a sampled true-surface point outside the union (m; ≤ 0 = covered).
     pub worst_uncovered_m: f64,
+}
+
+/// Centre depth below the surface for sphere radius r (at most `limit`, the half-thickness).
+fn depth_for(r: f64, limit: f64, s: &CoveringSettings) -> f64 {
+    let d = match s.max_overshoot_m {
+        Some(o) => (r - o).max(0.5 * r),
+        None => 0.5 * r,
+    };
+    d.min(limit).min(0.999 * r)
 }
 
 fn grid(len: f64, max_cell: f64) -> (usize, f64) {
@@ -63,7 +77,7 @@ fn cover_local(shape: &Primitive, s: &CoveringSettings) -> Vec<(Point3<f64>, f64
             let r = (thin + 0.02).clamp(s.min_radius_m, s.max_radius_m);
             for axis in 0..3 {
                 let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
-                let depth = (0.5 * r).min(h[axis]);
+                let depth = depth_for(r, h[axis], s);
                 let rho = (r * r - depth * depth).sqrt();
                 let (nu, du) = grid(size_m[u], SQRT_2 * rho);
                 let (nv, dv) = grid(size_m[v], SQRT_2 * rho);
@@ -85,7 +99,7 @@ fn cover_local(shape: &Primitive, s: &CoveringSettings) -> Vec<(Point3<f64>, f64
             let hh = 0.5 * height_m;
             let r = (big_r.min(hh) + 0.02).clamp(s.min_radius_m, s.max_radius_m);
             // Side.
-            let depth = (0.5 * r).min(big_r);
+            let depth = depth_for(r, big_r, s);
             let rho = (r * r - depth * depth).sqrt();
             let (nz, dz) = grid(height_m, SQRT_2 * rho);
             let inner = big_r - depth;
@@ -109,7 +123,7 @@ fn cover_local(shape: &Primitive, s: &CoveringSettings) -> Vec<(Point3<f64>, f64
                 }
             }
             // Caps.
-            let depth = (0.5 * r).min(hh);
+            let depth = depth_for(r, hh, s);
             let rho = (r * r - depth * depth).sqrt();
             let (n, d) = grid(2.0 * big_r, SQRT_2 * rho);
             let sides: &[f64] = if depth >= hh { &[1.0] } else { &[1.0, -1.0] };
@@ -132,7 +146,7 @@ fn cover_local(shape: &Primitive, s: &CoveringSettings) -> Vec<(Point3<f64>, f64
                 out.push((Point3::origin(), big_r.max(r.min(big_r))));
                 return out;
             }
-            let depth = 0.5 * r;
+            let depth = depth_for(r, big_r, s);
             let rho = (r * r - depth * depth).sqrt();
             // Fibonacci lattice, dense enough that neighbours are within ~ρ of every surface point.
             let n = ((4.0 * big_r * big_r) / (0.6 * rho * rho)).ceil() as usize + 8;
@@ -171,6 +185,21 @@ pub fn cover(obstacle: &Obstacle, settings: &CoveringSettings, seed: u64) -> Cov
 mod tests {
     use super::*;
     use crate::primitives::Pose;
+
+    #[test]
+    fn tighter_coverings_still_cover_and_stick_out_less() {
+        let tight = CoveringSettings { max_overshoot_m: Some(0.005), ..Default::default() };
+        let shape = Primitive::Box { size_m: [0.25, 0.25, 0.25] };
+        let o = Obstacle { name: "cube".into(), shape, pose: Pose::at([0.0; 3]) };
+        let c = cover(&o, &tight, 1);
+        assert!(c.worst_uncovered_m <= 1e-9);
+        // No sphere reaches more than 5 mm beyond the true surface.
+        for (cc, r) in c.centres.iter().zip(&c.radii_m) {
+            let outside = shape.signed_distance_local(&Point3::from(*cc)) + r;
+            assert!(outside <= 0.005 + 1e-12, "{outside}");
+        }
+        assert!(c.centres.len() > cover(&o, &CoveringSettings::default(), 1).centres.len());
+    }
 
     #[test]
     fn tabletop_objects_are_covered_and_sparse() {
