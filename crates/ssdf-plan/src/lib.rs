@@ -5,10 +5,12 @@
 
 pub mod ccik;
 pub mod hierarchical;
+pub mod oracle;
 pub mod rrt_connect;
 pub mod tail;
 
 pub use ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskPair};
 pub use hierarchical::{densify, plan_safe, SafePlanOutcome, SafePlanSettings, SafePlanStatus};
+pub use oracle::OracleDistance;
 pub use rrt_connect::{path_length, rrt_connect, simplify, RrtOutcome, RrtSettings, RrtStatus};
 pub use tail::{erfc, normal_tail, RiskBound};

@@ -1,0 +1,55 @@
+//! Alg. 1 end to end with the oracle distance model (no training involved): on a generated
+//! problem thinned to the far objects, the planner must reach the goal pose with a bound ≤ Δ,
+//! the bound must be the sum of the waypoint bounds, and the Monte-Carlo risk of the returned
+//! path must not exceed the bound (beyond its 95 % interval).
+
+use rand::SeedableRng;
+use ssdf_plan::{plan_safe, rrt_connect, OracleDistance, RrtSettings, RrtStatus, SafePlanSettings, SafePlanStatus};
+use ssdf_risk::{mc_risk, RiskSettings};
+use ssdf_robot::RobotModel;
+use ssdf_scene::{generate, CollisionWorld, GenerateOutcome, GeneratorSettings};
+
+#[test]
+fn oracle_plan_reaches_goal_within_budget() {
+    let robot = RobotModel::fetch();
+    let GenerateOutcome::Generated(mut p, _) = generate(&robot, 2, &GeneratorSettings::default()) else { panic!() };
+    // Keep the two objects farthest from the can: a feasible but non-trivial set.
+    p.sensed_spheres.retain(|s| s.object == "Object1" || s.object == "Object5");
+    let spheres = p.sphere_list();
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let cand = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+    assert_eq!(cand.status, RrtStatus::Solved);
+    let oracle = OracleDistance::new(robot.clone(), p.sensing.sigma_m());
+    let tip = robot.tip_link().unwrap();
+    let mut poses = robot.new_poses();
+    robot.fk(&p.goal, &mut poses).unwrap();
+    let goal_pose = *poses.world_from_link(tip);
+    let s = SafePlanSettings::default();
+    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand.path, tip, &goal_pose, &s);
+    assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
+    assert!(out.final_position_error_m <= s.goal_position_tolerance_m);
+    assert!(out.final_orientation_error_rad <= s.goal_orientation_tolerance_rad);
+    assert!(out.risk_bound <= s.risk_budget + 1e-12);
+    assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);
+    assert_eq!(out.waypoint_risk.len(), out.path.len());
+    let mc = mc_risk(
+        &robot,
+        &p.noise_free,
+        &spheres,
+        p.sensing.sigma_m(),
+        &out.path,
+        &RiskSettings { samples: 5000, ..Default::default() },
+    );
+    assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the bound {}", mc, out.risk_bound);
+    eprintln!(
+        "oracle plan: {} waypoints, bound {:.2e}, MC {:.4} {:?}, {:.3} s (model {:.3}, ccik {:.3})",
+        out.path.len(),
+        out.risk_bound,
+        mc.risk,
+        mc.ci95,
+        out.total_time_s,
+        out.model_time_s,
+        out.ccik_time_s
+    );
+}
