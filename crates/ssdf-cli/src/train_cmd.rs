@@ -40,6 +40,10 @@ pub struct TrainArgs {
     /// Continue the run saved in --out.
     #[arg(long)]
     resume: bool,
+    /// Start a new run from the weights of another model folder (fine-tuning on new data;
+    /// the optimiser starts fresh).
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    init_from: Option<PathBuf>,
 }
 
 /// Resolves a dataset argument (folder or file).
@@ -74,7 +78,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
             seed: a.seed,
             ..Default::default()
         };
-        Trainer::new(&ds, &path, settings)?
+        let mut t = Trainer::new(&ds, &path, settings)?;
+        if let Some(init) = &a.init_from {
+            let m = ssdf_model::NeuralSdf::load(init).with_context(|| format!("--init-from {}", init.display()))?;
+            if m.config.joint_names != ds.header.joint_names || m.config.link_names != ds.header.link_names {
+                bail!("--init-from {}: trained for other joints/links than the dataset's", init.display());
+            }
+            t.set_initial_weights(m.net);
+        }
+        t
     };
     eprintln!(
         "training on {} ({} train / {} validation rows, {} parameters), epochs {}..={}",

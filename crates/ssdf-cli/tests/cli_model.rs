@@ -35,6 +35,14 @@ fn dataset_train_query_eval_pipeline() {
     // A second run into the same folder needs --resume.
     fails_with(&ssdf(&["train", "--data", ds, "--out", ms, "--epochs", "2"]), "--resume");
     ok(&ssdf(&["train", "--data", ds, "--out", ms, "--epochs", "3", "--resume"]));
+    // Fine-tuning from another model's weights: the first epoch starts from its loss level.
+    let m2 = dir.join("model2");
+    ok(&ssdf(&["train", "--data", ds, "--out", m2.to_str().unwrap(), "--epochs", "1", "--init-from", ms]));
+    let log1: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(m.join("train_log.json")).unwrap()).unwrap();
+    let log2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(m2.join("train_log.json")).unwrap()).unwrap();
+    assert!(log2[0]["val_loss"].as_f64().unwrap() < log1[0]["val_loss"].as_f64().unwrap());
 
     let pts = dir.join("pts.json");
     std::fs::write(&pts, "[[0.6, 0.0, 0.8], [0.1, 0.2, 1.0]]").unwrap();

@@ -365,6 +365,13 @@ impl Trainer {
         Ok(Self::assemble(ds, net, adam, settings, history, config))
     }
 
+    /// Replaces the freshly initialised weights (before the first epoch) with given ones, for
+    /// fine-tuning; the optimiser state starts from zero.
+    pub fn set_initial_weights(&mut self, net: StochasticSdfNet) {
+        self.adam = Adam::new(&net, self.settings.learning_rate);
+        self.net = net;
+    }
+
     /// Epochs completed.
     pub fn epochs_done(&self) -> usize {
         self.history.len()
