@@ -2,22 +2,9 @@
 //! contract of `model query`, and clean errors for corrupt or mismatched inputs.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn ssdf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ssdf")).args(args).output().expect("run ssdf")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn fails_with(out: &Output, needle: &str) {
-    assert!(!out.status.success());
-    let e = String::from_utf8_lossy(&out.stderr);
-    assert!(!e.contains("panicked") && e.contains(needle), "stderr: {e}");
-}
+mod common;
+use common::{fails_with, ok, ssdf};
 
 #[test]
 fn dataset_train_query_eval_pipeline() {

@@ -218,6 +218,21 @@ pub fn deterministic_collision(robot: &RobotModel, noise_free: &[Obstacle], path
     })
 }
 
+/// Swept geometry, the deterministic check, and the spheres that can reach the path.
+fn prepare(
+    robot: &RobotModel,
+    noise_free: &[Obstacle],
+    spheres: &[([f64; 3], f64)],
+    sigma_m: f64,
+    path: &[Vec<f64>],
+    s: &RiskSettings,
+) -> (SweptPath, bool, Vec<Near>, f64) {
+    let swept = SweptPath::new(robot, path);
+    let det = deterministic_collision(robot, noise_free, path);
+    let (near, culled) = near_spheres(robot, &swept, spheres, sigma_m, s.cull_sigmas);
+    (swept, det, near, culled)
+}
+
 /// Whole-scene Monte-Carlo risk of `path`.
 pub fn mc_risk(
     robot: &RobotModel,
@@ -227,9 +242,7 @@ pub fn mc_risk(
     path: &[Vec<f64>],
     s: &RiskSettings,
 ) -> RiskEstimate {
-    let swept = SweptPath::new(robot, path);
-    let det = deterministic_collision(robot, noise_free, path);
-    let (near, culled) = near_spheres(robot, &swept, spheres, sigma_m, s.cull_sigmas);
+    let (swept, det, near, culled) = prepare(robot, noise_free, spheres, sigma_m, path, s);
     if det {
         return RiskEstimate {
             risk: 1.0,
@@ -288,9 +301,7 @@ pub fn per_sphere_risk(
     path: &[Vec<f64>],
     s: &RiskSettings,
 ) -> RiskEstimate {
-    let swept = SweptPath::new(robot, path);
-    let det = deterministic_collision(robot, noise_free, path);
-    let (near, culled) = near_spheres(robot, &swept, spheres, sigma_m, s.cull_sigmas);
+    let (swept, det, near, culled) = prepare(robot, noise_free, spheres, sigma_m, path, s);
     let per: Vec<usize> = near
         .par_iter()
         .enumerate()

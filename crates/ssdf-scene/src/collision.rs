@@ -62,6 +62,24 @@ pub struct CollisionWorld {
     pub check_self: bool,
 }
 
+/// A primitive as a parry shape and its pose in the primitive's frame (parry cylinders run
+/// along y, MoveIt's along z).
+fn parry_shape(shape: &Primitive) -> (SharedShape, Isometry3<f64>) {
+    match *shape {
+        Primitive::Box { size_m } => {
+            (SharedShape::cuboid(0.5 * size_m[0], 0.5 * size_m[1], 0.5 * size_m[2]), Isometry3::identity())
+        }
+        Primitive::Cylinder { radius_m, height_m } => (
+            SharedShape::cylinder(0.5 * height_m, radius_m),
+            Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+            ),
+        ),
+        Primitive::Sphere { radius_m } => (SharedShape::ball(radius_m), Isometry3::identity()),
+    }
+}
+
 fn cell(p: f64) -> i32 {
     (p / CELL_M).floor() as i32
 }
@@ -139,19 +157,7 @@ impl CollisionWorld {
             .iter()
             .map(|o| {
                 let w = o.pose.isometry();
-                let (parry, local) = match o.shape {
-                    Primitive::Box { size_m } => {
-                        (SharedShape::cuboid(0.5 * size_m[0], 0.5 * size_m[1], 0.5 * size_m[2]), Isometry3::identity())
-                    }
-                    Primitive::Cylinder { radius_m, height_m } => (
-                        SharedShape::cylinder(0.5 * height_m, radius_m),
-                        Isometry3::from_parts(
-                            Translation3::identity(),
-                            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
-                        ),
-                    ),
-                    Primitive::Sphere { radius_m } => (SharedShape::ball(radius_m), Isometry3::identity()),
-                };
+                let (parry, local) = parry_shape(&o.shape);
                 ObstacleEntry {
                     bound_r: o.shape.bounding_radius(),
                     world_from_parry: w * local,
@@ -322,23 +328,7 @@ impl CollisionWorld {
                         _ => {
                             let (ps, lp) = shape.parry_shape();
                             let op = o.pose.isometry();
-                            let (parry, local): (SharedShape, Isometry3<f64>) = match o.shape {
-                                Primitive::Box { size_m } => (
-                                    SharedShape::cuboid(0.5 * size_m[0], 0.5 * size_m[1], 0.5 * size_m[2]),
-                                    Isometry3::identity(),
-                                ),
-                                Primitive::Cylinder { radius_m, height_m } => (
-                                    SharedShape::cylinder(0.5 * height_m, radius_m),
-                                    Isometry3::from_parts(
-                                        Translation3::identity(),
-                                        UnitQuaternion::from_axis_angle(
-                                            &Vector3::x_axis(),
-                                            std::f64::consts::FRAC_PI_2,
-                                        ),
-                                    ),
-                                ),
-                                Primitive::Sphere { radius_m } => (SharedShape::ball(radius_m), Isometry3::identity()),
-                            };
+                            let (parry, local) = parry_shape(&o.shape);
                             parry3d_f64::query::distance(&(w * lp), ps.as_ref(), &(op * local), parry.as_ref())
                                 .unwrap_or(0.0)
                         }
