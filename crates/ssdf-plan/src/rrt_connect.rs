@@ -309,7 +309,9 @@ mod tests {
             };
             let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            let out = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+            // No wall-clock limit in tests: the outcome must depend on the seed only.
+            let settings = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
+            let out = rrt_connect(&robot, &world, &p.start, &p.goal, &settings, &mut rng);
             if out.status != RrtStatus::Solved {
                 continue;
             }

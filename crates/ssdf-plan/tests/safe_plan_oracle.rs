@@ -18,7 +18,8 @@ fn oracle_plan_reaches_goal_within_budget() {
     let spheres = p.sphere_list();
     let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let cand = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+    let settings = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
+    let cand = rrt_connect(&robot, &world, &p.start, &p.goal, &settings, &mut rng);
     assert_eq!(cand.status, RrtStatus::Solved);
     let oracle = OracleDistance::new(robot.clone(), p.sensing.sigma_m());
     let tip = robot.tip_link().unwrap();

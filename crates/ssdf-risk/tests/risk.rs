@@ -22,7 +22,8 @@ fn estimators_agree_on_planned_paths_and_with_brute_force() {
         let GenerateOutcome::Generated(p, _) = generate(&robot, seed, &GeneratorSettings::default()) else { panic!() };
         let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let out = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+        let settings = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
+        let out = rrt_connect(&robot, &world, &p.start, &p.goal, &settings, &mut rng);
         if out.status != RrtStatus::Solved {
             continue;
         }
