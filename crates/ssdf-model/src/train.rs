@@ -414,31 +414,35 @@ impl Trainer {
         }
     }
 
+    /// Negative ELBO of the batch in `cache` (sum over rows); its gradients, scaled by `scale`,
+    /// go into the reusable buffers `dm` and `dsd`.
+    fn batch_loss(
+        &self,
+        cache: &Cache,
+        m: &[f32],
+        v: &[f32],
+        dm: &mut Vec<f32>,
+        dsd: &mut Vec<f32>,
+        scale: f32,
+    ) -> f64 {
+        dm.resize(m.len(), 0.0);
+        dsd.resize(m.len(), 0.0);
+        let s = &self.settings;
+        elbo_terms(&cache.mean, &cache.std, m, v, self.kl_weight, s.prior_mean_m, s.prior_std_m, dm, dsd, scale)
+    }
+
     /// Loss and error figures on the validation rows.
     pub fn evaluate(&self, ds: &Dataset) -> (f64, f64, f64) {
         let threads = rayon::current_num_threads();
         let sigma = ds.header.settings.sigma_m as f32;
         let (mut input, mut m, mut v, mut d) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut cache = Cache::default();
+        let (mut dm, mut dsd) = (Vec::new(), Vec::new());
         let (mut loss, mut mae_mu, mut mae_sd, mut count) = (0.0, 0.0, 0.0, 0usize);
         for chunk in self.val_rows.chunks(4096) {
             self.fill_batch(ds, chunk, &mut input, &mut m, &mut v, &mut d);
             self.net.forward(&input, chunk.len(), &mut cache, threads);
-            let mut dm = vec![0.0; m.len()];
-            let mut dsd = vec![0.0; m.len()];
-            let s = &self.settings;
-            loss += elbo_terms(
-                &cache.mean,
-                &cache.std,
-                &m,
-                &v,
-                self.kl_weight,
-                s.prior_mean_m,
-                s.prior_std_m,
-                &mut dm,
-                &mut dsd,
-                0.0,
-            );
+            loss += self.batch_loss(&cache, &m, &v, &mut dm, &mut dsd, 0.0);
             for ((mu, sd), di) in cache.mean.iter().zip(&cache.std).zip(&d) {
                 mae_mu += (mu - di).abs() as f64;
                 mae_sd += (sd - sigma).abs() as f64;
@@ -463,26 +467,13 @@ impl Trainer {
         let (mut input, mut m, mut v, mut d) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut cache = Cache::default();
         let mut grads: Grads = self.net.zero_grads();
+        let (mut dm, mut dsd) = (Vec::new(), Vec::new());
         let (mut loss_sum, mut steps) = (0.0, 0usize);
         let bs = self.settings.batch_size;
-        let s = self.settings.clone();
         for (bi, batch) in order.chunks(bs).enumerate() {
             self.fill_batch(ds, batch, &mut input, &mut m, &mut v, &mut d);
             self.net.forward(&input, batch.len(), &mut cache, threads);
-            let mut dm = vec![0.0; m.len()];
-            let mut dsd = vec![0.0; m.len()];
-            let l = elbo_terms(
-                &cache.mean,
-                &cache.std,
-                &m,
-                &v,
-                self.kl_weight,
-                s.prior_mean_m,
-                s.prior_std_m,
-                &mut dm,
-                &mut dsd,
-                1.0 / batch.len() as f32,
-            );
+            let l = self.batch_loss(&cache, &m, &v, &mut dm, &mut dsd, 1.0 / batch.len() as f32);
             loss_sum += l / batch.len() as f64;
             steps += 1;
             for (w, b) in grads.layers.iter_mut() {
