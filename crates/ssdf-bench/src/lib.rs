@@ -95,7 +95,8 @@ fn snake<T: Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|x| x.as_str().map(str::to_string)).unwrap_or_default()
 }
 
-fn ee_displacement(robot: &RobotModel, path: &[Vec<f64>]) -> f64 {
+/// The tip's path length (m) along `path` at the collision checker's resolution.
+pub fn ee_displacement(robot: &RobotModel, path: &[Vec<f64>]) -> f64 {
     let Some(tip) = robot.tip_link() else { return f64::NAN };
     let mut poses = robot.new_poses();
     let mut prev: Option<Point3<f64>> = None;

@@ -4,6 +4,7 @@
 
 mod bench_cmd;
 mod dataset_cmd;
+mod demo_cmd;
 mod model_cmd;
 mod plan_cmd;
 mod risk_cmd;
@@ -23,6 +24,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run one tabletop problem end to end: the uncertainty-unaware and the proposed plan, their
+    /// Monte-Carlo risk, figures and a 3-D view (no downloads, no training: the shipped model).
+    Demo(demo_cmd::DemoArgs),
     /// Inspect a robot model: joints, planning group, geometry, FK and link distances.
     #[command(subcommand)]
     Robot(robot_cmd::RobotCommand),
@@ -47,6 +51,7 @@ enum Command {
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(args) => demo_cmd::run(args),
         Command::Robot(cmd) => robot_cmd::run(cmd),
         Command::Scene(cmd) => scene_cmd::run(cmd),
         Command::Dataset(args) => dataset_cmd::run(args),

@@ -9,8 +9,10 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use rand::SeedableRng;
 use serde::Serialize;
-use ssdf_model::NeuralSdf;
-use ssdf_plan::{path_length, plan_safe, rrt_connect, RiskBound, RrtSettings, RrtStatus, SafePlanSettings};
+use ssdf_model::{DistanceModel, NeuralSdf};
+use ssdf_plan::{
+    path_length, plan_safe, rrt_connect, OracleDistance, RiskBound, RrtSettings, RrtStatus, SafePlanSettings,
+};
 use ssdf_scene::CollisionWorld;
 
 use crate::model_cmd::default_model_dir;
@@ -43,7 +45,8 @@ pub struct PlanArgs {
     /// Problem file.
     #[arg(long, value_name = "FILE")]
     problem: PathBuf,
-    /// Stochastic SDF model folder (default: the shipped models/fetch).
+    /// Stochastic SDF model folder (default: the shipped models/fetch), or `oracle`: the robot's
+    /// exact geometry with the problem's σ (isolates the planner from the network's errors).
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
     /// Path risk budget Δ.
@@ -56,6 +59,9 @@ pub struct PlanArgs {
     /// candidate uses 0.
     #[arg(long, default_value_t = 0.0)]
     inflation: f64,
+    /// Sphere radius inflation of the proposed method's candidate path.
+    #[arg(long, default_value_t = 0.0)]
+    candidate_inflation: f64,
     /// Per-pair risk bound of the proposed method.
     #[arg(long, value_enum, default_value_t = BoundArg::Exact)]
     risk_bound: BoundArg,
@@ -65,9 +71,12 @@ pub struct PlanArgs {
     /// Trust region per CCIK step (rad).
     #[arg(long)]
     trust_region: Option<f64>,
-    /// Weight h of each step's risk in its objective.
+    /// Weight h of each step's risk in its objective while following the candidate.
     #[arg(long)]
     risk_weight: Option<f64>,
+    /// Weight h while the tip is driven onto the goal pose after the candidate's end.
+    #[arg(long)]
+    goal_risk_weight: Option<f64>,
     /// Seed of the candidate planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -112,6 +121,28 @@ pub struct PathFile {
     pub ccik_median_s: Option<f64>,
 }
 
+impl PlanArgs {
+    /// The command's defaults for `problem` → `out` with `method` (used by `ssdf demo`).
+    pub fn new(problem: PathBuf, out: PathBuf, method: Method, model: Option<PathBuf>, risk: f64, seed: u64) -> Self {
+        Self {
+            problem,
+            model,
+            risk,
+            method,
+            inflation: 0.0,
+            candidate_inflation: 0.0,
+            risk_bound: BoundArg::Exact,
+            spacing: None,
+            trust_region: None,
+            risk_weight: None,
+            goal_risk_weight: None,
+            seed,
+            out,
+            json: false,
+        }
+    }
+}
+
 fn snake<T: Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|x| x.as_str().map(str::to_string)).unwrap_or_default()
 }
@@ -127,7 +158,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     let (p, robot) = load_problem(&a.problem)?;
     let t0 = Instant::now();
     let spheres = p.sphere_list();
-    let inflation = if a.method == Method::Inflated { a.inflation } else { 0.0 };
+    let inflation = if a.method == Method::Inflated { a.inflation } else { a.candidate_inflation };
     let world = CollisionWorld::new(&p.noise_free, &spheres, inflation);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
     let rrt = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
@@ -155,8 +186,13 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     };
     if a.method == Method::Proposed && rrt.status == RrtStatus::Solved {
         let model_dir = a.model.clone().unwrap_or_else(default_model_dir);
-        let model = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
-        model.check_robot(&robot)?;
+        let model: Box<dyn DistanceModel> = if model_dir.as_os_str() == "oracle" {
+            Box::new(OracleDistance::new(robot.clone(), p.sensing.sigma_m()))
+        } else {
+            let m = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
+            m.check_robot(&robot)?;
+            Box::new(m)
+        };
         let tip = robot.tip_link().or_else(|| p.goal_pose.as_ref().and_then(|g| robot.link_index(&g.link).ok()));
         let Some(tip) = tip else {
             bail!("{}: the robot has no tip link and the problem no goal_pose", a.problem.display())
@@ -171,9 +207,10 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             waypoint_spacing_rad: a.spacing.unwrap_or(d.waypoint_spacing_rad),
             trust_region: a.trust_region.unwrap_or(d.trust_region),
             risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
+            goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
             ..d
         };
-        let out = plan_safe(&robot, &model, &spheres, &p.noise_free, &rrt.path, tip, &goal_pose, &settings);
+        let out = plan_safe(&robot, model.as_ref(), &spheres, &p.noise_free, &rrt.path, tip, &goal_pose, &settings);
         let mut t = out.ccik_step_times_s.clone();
         t.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));
         file.ccik_median_s = t.get(t.len() / 2).copied();

@@ -38,10 +38,18 @@ pub enum SceneCommand {
         /// Sensing noise σ of sphere centres (m).
         #[arg(long, default_value_t = 0.02, allow_hyphen_values = true)]
         sigma: f64,
-        /// Valid goal IK solutions to draw; the one with the most clearance to the observed
-        /// spheres is kept (1 = the first valid one).
-        #[arg(long, default_value_t = 1)]
+        /// Valid goal IK solutions to draw; the one with the smallest estimated collision
+        /// probability is kept (1 = the first valid one, as MotionBenchMaker does).
+        #[arg(long, default_value_t = 8)]
         goal_candidates: usize,
+        /// Redraw a perturbation whose goal state's estimated collision probability exceeds this
+        /// (1 = keep every goal). A goal riskier than the planner's budget makes the problem
+        /// infeasible for every planner.
+        #[arg(long, default_value_t = 0.01)]
+        max_goal_risk: f64,
+        /// Perturbations drawn per seed before giving up.
+        #[arg(long, default_value_t = 20_000)]
+        max_tries: usize,
         /// Largest distance a covering sphere may stick out beyond the true surface (m);
         /// default: half its radius (1.5–2 cm).
         #[arg(long)]
@@ -136,9 +144,14 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             under_table,
             sigma,
             goal_candidates,
+            max_goal_risk,
+            max_tries,
             overshoot,
             max_sphere_radius,
         } => {
+            if !(max_goal_risk.is_finite() && max_goal_risk > 0.0) {
+                bail!("--max-goal-risk must be a probability in (0, 1], got {max_goal_risk}");
+            }
             if !(max_sphere_radius.is_finite() && max_sphere_radius >= 0.01) {
                 bail!("--max-sphere-radius must be at least 0.01 m, got {max_sphere_radius}");
             }
@@ -153,6 +166,8 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
                 start: if under_table { StartKind::UnderTable } else { StartKind::Tuck },
                 sigma_m: sigma,
                 goal_candidates,
+                max_goal_risk: (max_goal_risk < 1.0).then_some(max_goal_risk),
+                max_tries: max_tries.max(1),
                 covering: CoveringSettings {
                     max_overshoot_m: overshoot,
                     max_radius_m: max_sphere_radius,
@@ -172,10 +187,12 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             );
             let t0 = Instant::now();
             let mut failed = Vec::new();
+            let mut draws = 0;
             for i in 0..count {
                 let s = seed + i as u64;
                 match generate(&robot, s, &settings) {
-                    GenerateOutcome::Generated(p, _) => {
+                    GenerateOutcome::Generated(p, tries) => {
+                        draws += tries;
                         let path = if single_file { out.clone() } else { out.join(format!("problem_{s:04}.json")) };
                         p.write(&path)?;
                     }
@@ -187,7 +204,7 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             }
             bar.finish_and_clear();
             eprintln!(
-                "generated {} of {count} problems in {:.2} s into {}",
+                "generated {} of {count} problems in {:.2} s into {} ({draws} perturbations drawn for them)",
                 count - failed.len(),
                 t0.elapsed().as_secs_f64(),
                 out.display()
@@ -333,6 +350,21 @@ fn robot_circles(robot: &RobotModel, poses: &LinkPoses, axes: (usize, usize)) ->
 
 /// Draws the top (x–y) and side (x–z) views of a problem.
 pub fn render(p: &Problem, robot: &RobotModel, out: &Path) -> Result<()> {
+    render_with(p, robot, out, &[])
+}
+
+/// A path drawn over the scene views: its tip trace (base frame, m), legend label and colour.
+pub struct Trace {
+    /// Legend label.
+    pub label: String,
+    /// RGB colour.
+    pub color: (u8, u8, u8),
+    /// Tip positions.
+    pub points: Vec<[f64; 3]>,
+}
+
+/// [`render`] with tip traces of paths drawn on top.
+pub fn render_with(p: &Problem, robot: &RobotModel, out: &Path, traces: &[Trace]) -> Result<()> {
     let mut poses_start = robot.new_poses();
     let mut poses_goal = robot.new_poses();
     robot.fk(&p.start, &mut poses_start)?;
@@ -383,7 +415,15 @@ pub fn render(p: &Problem, robot: &RobotModel, out: &Path) -> Result<()> {
                     fill_alpha: 0.15,
                     shapes: robot_circles(robot, &poses_goal, axes),
                 },
-            ],
+            ]
+            .into_iter()
+            .chain(traces.iter().map(|t| Layer {
+                label: t.label.clone(),
+                color: t.color,
+                fill_alpha: 0.0,
+                shapes: vec![Shape2::Polyline(t.points.iter().map(|q| (q[axes.0], q[axes.1])).collect())],
+            }))
+            .collect(),
         }
     };
     let views = [view(&format!("{}: top view", p.name), (0, 1), "y (m)"), view("side view", (0, 2), "z (m)")];

@@ -52,6 +52,16 @@ pub trait DistanceModel: Sync {
     fn dof(&self) -> usize;
     /// Evaluates μ, σ, ∂μ/∂q for configuration `q` (n values) at every point (base frame, m).
     fn eval_points(&self, q: &[f64], points: &[[f64; 3]], out: &mut DistanceEval) -> Result<(), ModelError>;
+    /// μ and σ only (`dmean_dq` may be left empty): the planner screens pairs with it before
+    /// asking for Jacobians. The default computes everything.
+    fn eval_points_no_jacobian(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        out: &mut DistanceEval,
+    ) -> Result<(), ModelError> {
+        self.eval_points(q, points, out)
+    }
 }
 
 /// The trained network with its configuration.
@@ -194,5 +204,20 @@ impl DistanceModel for NeuralSdf {
         }
         let qs: Vec<f64> = q.iter().copied().cycle().take(q.len() * points.len()).collect();
         self.eval_rows(&qs, points, out)
+    }
+    fn eval_points_no_jacobian(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        out: &mut DistanceEval,
+    ) -> Result<(), ModelError> {
+        if q.len() != self.net.n_q {
+            return Err(ModelError::Settings {
+                field: "q",
+                message: format!("the model has {} joints, got {} values", self.net.n_q, q.len()),
+            });
+        }
+        let qs: Vec<f64> = q.iter().copied().cycle().take(q.len() * points.len()).collect();
+        self.eval_rows_opt(&qs, points, false, out)
     }
 }

@@ -90,7 +90,7 @@ pub struct CcikSettings {
 
 impl Default for CcikSettings {
     fn default() -> Self {
-        Self { screen_fraction: 1e-3, barrier_growth: 20.0, gap_tolerance: 1e-10, max_newton: 60 }
+        Self { screen_fraction: 1e-3, barrier_growth: 50.0, gap_tolerance: 1e-7, max_newton: 60 }
     }
 }
 

@@ -5,16 +5,21 @@
 //! tip reaches it. The path risk bound is the sum of the waypoint bounds (Boole's inequality).
 //!
 //! Per step:
-//! * **Culling** (exact robot geometry, observed centres): a (link, sphere) pair is dropped when
-//!   x_cull = (d_geo − r − reach_k − ε_model)/σ_cull ≥ `cull_sigmas`, where reach_k bounds how
-//!   far any point of link k can move inside the trust box (first order in each joint, from the
-//!   joint axes and the link's bounding sphere), ε_model = 5 cm bounds the network's distance
-//!   error and σ_cull = 3 cm its σ; the dropped pairs add Σ G(x_cull) to the step's risk.
+//! * **Culling**, in two stages. (1) Exact robot geometry, observed centres: a (link, sphere)
+//!   pair is dropped when x_cull = (d_geo − r − reach_k − ε_model)/σ_cull ≥ `cull_sigmas`, where
+//!   reach_k bounds how far any point of link k can move inside the trust box (first order in
+//!   each joint, from the joint axes and the link's bounding sphere), ε_model = 5 cm bounds the
+//!   network's distance error and σ_cull = 3 cm its σ. (2) The network's own μ and σ (a
+//!   forward pass without Jacobians, ~8× cheaper): a remaining pair is dropped when
+//!   x = (μ − r − reach_k)/σ ≥ `cull_sigmas`, i.e. its linearised margin stays beyond the
+//!   cut-off anywhere in the trust box (assuming |∇μᵀΔq| ≤ reach_k, true of the geometric
+//!   distance). Either way the dropped pairs add Σ G(x) to the step's risk, so the bound stays
+//!   honest; Jacobians are computed only for spheres with a kept pair.
 //! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
 //!   waypoint's bound is the larger of the linearised bound from its step and the Boole sum of
 //!   the fresh evaluation.
-//! * **Noise-free obstacles** enter as linearised deterministic constraints on the robot's
-//!   shapes (bounding spheres) near them: d + ∇dᵀΔq ≥ margin.
+//! * **Noise-free obstacles and self-collision** enter as linearised deterministic constraints
+//!   on the robot's shapes (bounding spheres) near them: d + ∇dᵀΔq ≥ margin.
 
 use std::time::Instant;
 
@@ -43,13 +48,19 @@ pub struct SafePlanSettings {
     pub position_weight: f64,
     /// D weight of the orientation slack (per rad²).
     pub orientation_weight: f64,
-    /// h: weight of the step's risk in the objective.
+    /// h: weight of the step's risk in the objective while following the candidate. Large =
+    /// the paper's "minimum risk for each waypoint": the step leaves the candidate's tip pose
+    /// (slack δ) rather than spend risk.
     pub risk_weight: f64,
+    /// h after the candidate's end, while the tip is driven onto the goal pose: small, so the
+    /// steps converge on the goal (the chance constraint still caps their risk).
+    pub goal_risk_weight: f64,
     /// Per-pair risk bound.
     pub bound: RiskBound,
     /// Culling threshold in units of σ_cull.
     pub cull_sigmas: f64,
-    /// Clearance kept from noise-free obstacles (m).
+    /// Clearance kept from noise-free obstacles and between self-collision pairs (m): the
+    /// constraints hold at the waypoints, the margin protects the segments between them.
     pub obstacle_margin_m: f64,
     /// Goal position tolerance of the tip (m).
     pub goal_position_tolerance_m: f64,
@@ -65,15 +76,16 @@ impl Default for SafePlanSettings {
     fn default() -> Self {
         Self {
             risk_budget: 0.1,
-            waypoint_spacing_rad: 0.05,
-            trust_region: 0.1,
+            waypoint_spacing_rad: 0.15,
+            trust_region: 0.15,
             joint_weight: 1.0,
             position_weight: 1000.0,
             orientation_weight: 100.0,
-            risk_weight: 1.0,
+            risk_weight: 1000.0,
+            goal_risk_weight: 1.0,
             bound: RiskBound::Exact,
             cull_sigmas: 6.0,
-            obstacle_margin_m: 0.0,
+            obstacle_margin_m: 0.01,
             goal_position_tolerance_m: 1e-3,
             goal_orientation_tolerance_rad: 0.01,
             max_goal_steps: 60,
@@ -217,9 +229,28 @@ impl Planner<'_> {
                 keep.push((si, mask));
             }
         }
+        let t0 = Instant::now();
+        // Stage 2: screen with the network's μ and σ (no Jacobians).
+        if !keep.is_empty() {
+            let pts: Vec<[f64; 3]> = keep.iter().map(|(si, _)| self.spheres[*si].0).collect();
+            let mut e = DistanceEval::default();
+            self.model.eval_points_no_jacobian(q, &pts, &mut e).expect("model evaluation on validated inputs");
+            for (row, (si, mask)) in keep.iter_mut().enumerate() {
+                let r = self.spheres[*si].1;
+                for (j, m) in mask.iter_mut().enumerate() {
+                    if *m {
+                        let x = (e.mean(row, j) - r - reach[j]) / e.std(row, j).max(1e-6);
+                        if x >= self.s.cull_sigmas {
+                            culled_mass += bound.value(x);
+                            *m = false;
+                        }
+                    }
+                }
+            }
+            keep.retain(|(_, mask)| mask.iter().any(|&m| m));
+        }
         let pts: Vec<[f64; 3]> = keep.iter().map(|(si, _)| self.spheres[*si].0).collect();
         let mut e = DistanceEval::default();
-        let t0 = Instant::now();
         if !pts.is_empty() {
             self.model.eval_points(q, &pts, &mut e).expect("model evaluation on validated inputs");
         }
@@ -253,7 +284,7 @@ impl Planner<'_> {
                 let c = w * c;
                 for o in self.noise_free {
                     let d = o.signed_distance(&c) - r;
-                    if d > 0.05 + reach_all {
+                    if d > ROW_DISTANCE_M + reach_all {
                         continue;
                     }
                     let h = 1e-6;
@@ -271,9 +302,42 @@ impl Planner<'_> {
                 }
             }
         }
+        // Self-collision: the robot's self-collision link pairs, shape by shape (bounding
+        // spheres), d + ∇dᵀΔq ≥ margin with ∇d = nᵀ(J_a − J_b), n the unit vector b → a.
+        let mut jac_b = Matrix6xX::zeros(n);
+        for &(la, lb) in self.robot.self_collision_pairs() {
+            let (wa, wb) = (poses.world_from_link(la), poses.world_from_link(lb));
+            for sa in &self.robot.links()[la].shapes {
+                let (ca, ra) = sa.bounding_sphere_in_link();
+                let ca = wa * ca;
+                for sb in &self.robot.links()[lb].shapes {
+                    let (cb, rb) = sb.bounding_sphere_in_link();
+                    let cb = wb * cb;
+                    let dist = (ca - cb).norm();
+                    let d = dist - ra - rb;
+                    // Far pairs cannot meet within one step; overlapping bounding spheres of a
+                    // valid state are an artefact of the approximation (meshes), not a contact.
+                    if d > ROW_DISTANCE_M + reach_all || d < 0.0 || dist < 1e-9 {
+                        continue;
+                    }
+                    let nrm = (ca - cb) / dist;
+                    self.robot.jacobian(poses, la, &ca, &mut jac);
+                    self.robot.jacobian(poses, lb, &cb, &mut jac_b);
+                    let a: Vec<f64> =
+                        (0..n).map(|i| -(0..3).map(|k| nrm[k] * (jac[(k, i)] - jac_b[(k, i)])).sum::<f64>()).collect();
+                    if a.iter().all(|v| v.abs() < 1e-12) {
+                        continue;
+                    }
+                    rows.push((a, (d - self.s.obstacle_margin_m).max(0.0)));
+                }
+            }
+        }
         rows
     }
 }
+
+/// Deterministic rows are added for shapes closer than this plus the step's reach (m).
+const ROW_DISTANCE_M: f64 = 0.03;
 
 fn bounding(robot: &RobotModel, link: usize) -> (Point3<f64>, f64) {
     let shapes = &robot.links()[link].shapes;
@@ -387,12 +451,13 @@ pub fn plan_safe(
                 upper[i] = tr;
             }
         }
-        let reach_all = settings.trust_region * 2.0;
+        // Relative motion of two robot shapes within the trust box (first order, ~1 m lever).
+        let reach_all = settings.trust_region * 0.5;
         let rows = planner.obstacle_rows(&poses, reach_all);
         let prob = CcikProblem {
             p_quad,
             p_lin,
-            h: settings.risk_weight,
+            h: if step + 1 < way.len() { settings.risk_weight } else { settings.goal_risk_weight },
             pairs: ev.pairs,
             lower,
             upper,

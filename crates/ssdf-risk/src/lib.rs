@@ -35,6 +35,18 @@ pub struct SweptPath {
     pub n_states: usize,
 }
 
+/// Index in [`path_states`] of each waypoint of `path`.
+pub fn waypoint_state_indices(path: &[Vec<f64>]) -> Vec<usize> {
+    let mut out = vec![0];
+    let mut at = 0;
+    for w in path.windows(2) {
+        let d = w[0].iter().zip(&w[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        at += ((d / MOTION_RESOLUTION).ceil() as usize).max(1);
+        out.push(at);
+    }
+    out
+}
+
 /// States of a path at the checker's resolution (waypoints included).
 pub fn path_states(path: &[Vec<f64>]) -> Vec<Vec<f64>> {
     let mut out = vec![path[0].clone()];
@@ -331,5 +343,24 @@ pub fn per_sphere_risk(
         culled_tail_bound: culled,
         states: swept.n_states,
         deterministic_collision: det,
+    }
+}
+
+#[cfg(test)]
+mod index_tests {
+    use super::*;
+
+    #[test]
+    fn waypoint_indices_point_at_the_waypoints_in_the_states() {
+        let path = vec![vec![0.0, 0.0], vec![0.3, -0.1], vec![0.3, -0.1 + 1e-4], vec![-1.0, 2.0]];
+        let states = path_states(&path);
+        let idx = waypoint_state_indices(&path);
+        assert_eq!(idx.len(), path.len());
+        assert_eq!(*idx.last().unwrap(), states.len() - 1);
+        for (j, &i) in idx.iter().enumerate() {
+            for (a, b) in states[i].iter().zip(&path[j]) {
+                assert!((a - b).abs() < 1e-12, "waypoint {j} at state {i}");
+            }
+        }
     }
 }

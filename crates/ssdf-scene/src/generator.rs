@@ -60,10 +60,19 @@ pub struct GeneratorSettings {
     /// final state would carry an irreducible collision probability far above Δ = 0.1 — the
     /// paper's reported 1 % mean risk implies a noise-free target.
     pub target_sensed: bool,
-    /// Valid goal IK solutions to collect; the one with the largest clearance between the
-    /// robot's distance links and the observed spheres is kept (1 = the first valid solution,
-    /// as MotionBenchMaker does).
+    /// Valid goal IK solutions to collect; the one with the smallest estimated collision
+    /// probability ([`state_risk_estimate`]) is kept (1 = the first valid solution, as
+    /// MotionBenchMaker does).
     pub goal_candidates: usize,
+    /// Largest accepted estimated collision probability of the goal state
+    /// ([`state_risk_estimate`]); a perturbation whose best goal exceeds it is redrawn. A goal
+    /// that itself collides with probability above the planner's budget Δ makes the problem
+    /// infeasible for every planner (a plan that misses the goal is not a success), so the set
+    /// would measure nothing. The paper's proposed planner reached 1 % mean risk, so its goals
+    /// were safe; MotionBenchMaker's nominal grasp puts the wrist in a 27 cm gap between
+    /// Object3 and Object4, where with σ = 2 cm the goal alone often carries 30–50 % risk.
+    /// `None` = no filter.
+    pub max_goal_risk: Option<f64>,
 }
 
 impl Default for GeneratorSettings {
@@ -77,9 +86,10 @@ impl Default for GeneratorSettings {
             start: StartKind::Tuck,
             covering: CoveringSettings::default(),
             ik: IkSettings { restarts: 60, ..Default::default() },
-            max_tries: 100,
+            max_tries: 20_000,
             target_sensed: false,
-            goal_candidates: 1,
+            goal_candidates: 8,
+            max_goal_risk: Some(0.01),
         }
     }
 }
@@ -134,6 +144,30 @@ pub fn sense<R: Rng + ?Sized>(
     out
 }
 
+/// Observes precomputed coverings (`local[i]` = covering of `objects[i]` at the identity pose)
+/// placed at each object's pose, each centre with isotropic noise. Same result as [`sense`]
+/// without recomputing the covering (the generator draws thousands of poses of the same shapes).
+fn sense_placed<R: Rng + ?Sized>(
+    objects: &[Obstacle],
+    local: &[crate::covering::Covering],
+    sigma_m: f64,
+    rng: &mut R,
+) -> Vec<SensedSphere> {
+    let mut out = Vec::new();
+    for (o, c) in objects.iter().zip(local) {
+        let iso = o.pose.isometry();
+        for (centre, r) in c.centres.iter().zip(&c.radii_m) {
+            let mut obs: [f64; 3] = (iso * nalgebra::Point3::from(*centre)).coords.into();
+            for v in obs.iter_mut() {
+                let z: f64 = StandardNormal.sample(rng);
+                *v += sigma_m * z;
+            }
+            out.push(SensedSphere { centre: obs, radius_m: *r, object: o.name.clone() });
+        }
+    }
+    out
+}
+
 /// Smallest distance (m) between the robot's distance links at `q` and the spheres' surfaces.
 pub fn link_clearance(robot: &RobotModel, q: &[f64], spheres: &[([f64; 3], f64)]) -> f64 {
     let mut poses = robot.new_poses();
@@ -146,6 +180,116 @@ pub fn link_clearance(robot: &RobotModel, q: &[f64], spheres: &[([f64; 3], f64)]
         }
     }
     best
+}
+
+/// Upper tail of the standard normal, Q(x) = P(Z > x) (Abramowitz–Stegun 7.1.26 on erfc,
+/// |error| < 1.5e-7).
+fn normal_tail(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly =
+        t * (0.254_829_592 + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erfc = poly * (-z * z).exp();
+    if x >= 0.0 {
+        0.5 * erfc
+    } else {
+        1.0 - 0.5 * erfc
+    }
+}
+
+/// Estimated collision probability of the single configuration `q` against sensed spheres whose
+/// centres move by N(0, σ²I₃): 1 − Π_r (1 − Q(m_r/σ)), where m_r is the margin between sphere
+/// r's observed surface and the nearest point of the robot's collision geometry (all links with
+/// shapes). Q(m/σ) is exact for a half-space and an upper bound for a convex robot part; for the
+/// union of parts it is an estimate (used to select and filter goals, not as a guarantee — the
+/// Monte-Carlo estimator in `ssdf-risk` is the reference).
+pub fn state_risk_estimate(robot: &RobotModel, q: &[f64], spheres: &[([f64; 3], f64)], sigma_m: f64) -> f64 {
+    let mut poses = robot.new_poses();
+    robot.fk_unchecked(q, &mut poses);
+    let links: Vec<(usize, Isometry3<f64>)> = (0..robot.links().len())
+        .filter(|&l| !robot.links()[l].shapes.is_empty())
+        .map(|l| (l, *poses.world_from_link(l)))
+        .collect();
+    links_risk_estimate(robot, &links, spheres, sigma_m)
+}
+
+/// [`state_risk_estimate`] for the given links at the given poses only (a lower bound of the
+/// whole-robot estimate: more geometry can only add risk).
+fn links_risk_estimate(
+    robot: &RobotModel,
+    links: &[(usize, Isometry3<f64>)],
+    spheres: &[([f64; 3], f64)],
+    sigma_m: f64,
+) -> f64 {
+    1.0 - links_sphere_risks(robot, links, spheres, sigma_m).iter().map(|p| 1.0 - p).product::<f64>()
+}
+
+fn links_sphere_risks(
+    robot: &RobotModel,
+    links: &[(usize, Isometry3<f64>)],
+    spheres: &[([f64; 3], f64)],
+    sigma_m: f64,
+) -> Vec<f64> {
+    spheres
+        .iter()
+        .map(|(c, r)| {
+            let p = nalgebra::Point3::from(*c);
+            let m = links
+                .iter()
+                .map(|(l, w)| {
+                    let local = w.inverse_transform_point(&p);
+                    robot.links()[*l]
+                        .shapes
+                        .iter()
+                        .map(|s| s.signed_distance_in_link(&local))
+                        .fold(f64::INFINITY, f64::min)
+                })
+                .fold(f64::INFINITY, f64::min)
+                - r;
+            if sigma_m > 0.0 {
+                normal_tail(m / sigma_m)
+            } else if m <= 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// Per sensed sphere, the estimated probability that it touches the robot at `q` (the factors
+/// of [`state_risk_estimate`]: Q(m_r/σ)).
+pub fn state_sphere_risks(robot: &RobotModel, q: &[f64], spheres: &[([f64; 3], f64)], sigma_m: f64) -> Vec<f64> {
+    let mut poses = robot.new_poses();
+    robot.fk_unchecked(q, &mut poses);
+    let links: Vec<(usize, Isometry3<f64>)> = (0..robot.links().len())
+        .filter(|&l| !robot.links()[l].shapes.is_empty())
+        .map(|l| (l, *poses.world_from_link(l)))
+        .collect();
+    links_sphere_risks(robot, &links, spheres, sigma_m)
+}
+
+/// Links rigidly attached beyond `tip` (the tip itself and its descendants through fixed
+/// joints and held joints outside the planning group) with their pose relative to the tip: once
+/// the tip's pose is fixed by the goal, their poses are known without IK.
+fn tip_rigid_links(robot: &RobotModel, tip: usize) -> Vec<(usize, Isometry3<f64>)> {
+    let mut poses = robot.new_poses();
+    let q0: Vec<f64> = robot.group_bounds().iter().map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+    robot.fk_unchecked(&q0, &mut poses);
+    let tip_inv = poses.world_from_link(tip).inverse();
+    let group = robot.group();
+    let mut out = vec![(tip, Isometry3::identity())];
+    let mut frontier = vec![tip];
+    while let Some(l) = frontier.pop() {
+        for (j, joint) in robot.joints().iter().enumerate() {
+            if joint.parent == l && !group.contains(&j) {
+                frontier.push(joint.child);
+                out.push((joint.child, tip_inv * poses.world_from_link(joint.child)));
+            }
+        }
+    }
+    out.retain(|(l, _)| !robot.links()[*l].shapes.is_empty());
+    out
 }
 
 /// The outcome of generating one problem.
@@ -176,6 +320,17 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
     };
     let mut last_reason = String::new();
     let u = |rng: &mut ChaCha8Rng, a: f64| if a > 0.0 { rng.gen_range(-a..=a) } else { 0.0 };
+    // Coverings depend on the shape only: compute them once at the identity pose.
+    let local_covers: Vec<(String, crate::covering::Covering)> = nominal_scene()
+        .into_iter()
+        .enumerate()
+        .filter(|(_, (_, sensed))| *sensed)
+        .map(|(i, (o, _))| {
+            let at_origin = Obstacle { pose: Pose::at([0.0; 3]), ..o };
+            (at_origin.name.clone(), cover(&at_origin, &settings.covering, i as u64))
+        })
+        .collect();
+    let tip_links = tip_rigid_links(robot, tip);
     for tries in 1..=settings.max_tries {
         let t = Isometry3::from_parts(
             Translation3::new(
@@ -210,8 +365,27 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
                 noise_free.push(placed);
             }
         }
-        let spheres = sense(&sensed, &settings.covering, settings.sigma_m, &mut rng);
+        let covers: Vec<crate::covering::Covering> = sensed
+            .iter()
+            .map(|o| {
+                local_covers.iter().find(|(n, _)| *n == o.name).expect("sensed object in the nominal scene").1.clone()
+            })
+            .collect();
+        let spheres = sense_placed(&sensed, &covers, settings.sigma_m, &mut rng);
         let sphere_list: Vec<([f64; 3], f64)> = spheres.iter().map(|s| (s.centre, s.radius_m)).collect();
+        let can =
+            sensed.iter().chain(&noise_free).find(|o| o.name == "Can1").expect("Can1 in the scene").pose.isometry();
+        let target = can * Isometry3::translation(-0.2, 0.0, 0.025);
+        if let Some(max) = settings.max_goal_risk {
+            // The hand's pose is fixed by the grasp: reject unsafe grasps before any IK.
+            let hand: Vec<(usize, Isometry3<f64>)> = tip_links.iter().map(|(l, t)| (*l, target * t)).collect();
+            let risk = links_risk_estimate(robot, &hand, &sphere_list, settings.sigma_m);
+            if risk > max {
+                last_reason =
+                    format!("the grasp pose's hand alone has estimated collision probability {risk:.3} > {max}");
+                continue;
+            }
+        }
         let world = CollisionWorld::new(&noise_free, &sphere_list, 0.0);
         let mut poses = robot.new_poses();
         let start = match settings.start {
@@ -233,21 +407,28 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
             last_reason = "start in collision".into();
             continue;
         }
-        let can =
-            sensed.iter().chain(&noise_free).find(|o| o.name == "Can1").expect("Can1 in the scene").pose.isometry();
-        let target = can * Isometry3::translation(-0.2, 0.0, 0.025);
         let mut best: Option<(f64, Vec<f64>)> = None;
         let mut last_out = None;
         for c in 0..settings.goal_candidates.max(1) {
             let init = if c == 0 { Some(&start[..]) } else { None };
             let out = solve_ik(robot, tip, &target, Some(&world), init, &settings.ik, &mut rng);
             if let Some(q) = out.q.clone() {
-                let clearance = link_clearance(robot, &q, &sphere_list);
-                if best.as_ref().is_none_or(|(b, _)| clearance > *b) {
-                    best = Some((clearance, q));
+                let risk = state_risk_estimate(robot, &q, &sphere_list, settings.sigma_m);
+                if best.as_ref().is_none_or(|(b, _)| risk < *b) {
+                    best = Some((risk, q));
                 }
             }
+            // Good enough: stop drawing candidates.
+            if best.as_ref().is_some_and(|(b, _)| settings.max_goal_risk.is_some_and(|m| *b <= 0.1 * m)) {
+                break;
+            }
             last_out = Some(out);
+        }
+        if let (Some((risk, _)), Some(max)) = (&best, settings.max_goal_risk) {
+            if *risk > max {
+                last_reason = format!("goal state's estimated collision probability {risk:.3} > {max}");
+                continue;
+            }
         }
         let Some((_, goal)) = best else {
             let out = last_out.expect("at least one IK attempt");

@@ -17,7 +17,8 @@ pub use collision::{CollisionWorld, Contact, MOTION_RESOLUTION};
 pub use covering::{cover, Covering, CoveringSettings};
 pub use error::SceneError;
 pub use generator::{
-    from_mbm, generate, link_clearance, nominal_scene, sense, GenerateOutcome, GeneratorSettings, StartKind,
+    from_mbm, generate, link_clearance, nominal_scene, sense, state_risk_estimate, state_sphere_risks, GenerateOutcome,
+    GeneratorSettings, StartKind,
 };
 pub use ik::{solve_ik, IkOutcome, IkSettings, IkStatus};
 pub use primitives::{Obstacle, Pose, Primitive};

@@ -3,6 +3,9 @@
 //! PNG figures: line plots with axes, units and legends. The DejaVu Sans font is embedded
 //! (`assets/DejaVuSans.ttf`, licence in `assets/DejaVuSans-LICENSE.txt`), so no system font
 //! libraries are needed. Files are written atomically (temporary file, then rename).
+//! [`viewer`] writes the interactive 3-D view (one offline HTML file with three.js).
+
+pub mod viewer;
 
 use std::path::Path;
 use std::sync::Once;
@@ -195,6 +198,8 @@ pub enum Shape2 {
     },
     /// A closed polygon (a projected box or cylinder).
     Polygon(Vec<(f64, f64)>),
+    /// An open polyline (a projected path), drawn 2 px wide.
+    Polyline(Vec<(f64, f64)>),
 }
 
 /// A group of shapes drawn in one style with one legend entry.
@@ -244,7 +249,7 @@ pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Resul
                         Shape2::Circle { centre, radius } => {
                             vec![(centre.0 - radius, centre.1 - radius), (centre.0 + radius, centre.1 + radius)]
                         }
-                        Shape2::Polygon(v) => v.clone(),
+                        Shape2::Polygon(v) | Shape2::Polyline(v) => v.clone(),
                     };
                     for (x, y) in pts {
                         x0 = x0.min(x);
@@ -313,6 +318,9 @@ pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Resul
                                 .draw_series(std::iter::once(PathElement::new(closed, c.stroke_width(1))))
                                 .map_err(|e| err(e.to_string()))?
                         }
+                        Shape2::Polyline(v) => chart
+                            .draw_series(std::iter::once(PathElement::new(v.clone(), c.stroke_width(2))))
+                            .map_err(|e| err(e.to_string()))?,
                     };
                     if first {
                         anno.label(l.label.clone())
