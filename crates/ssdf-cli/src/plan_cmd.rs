@@ -155,6 +155,22 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     if !(a.inflation.is_finite() && a.inflation >= 0.0) {
         bail!("--inflation must be ≥ 0, got {}", a.inflation);
     }
+    let d = SafePlanSettings::default();
+    let settings = SafePlanSettings {
+        risk_budget: a.risk,
+        bound: if a.risk_bound == BoundArg::Exact { RiskBound::Exact } else { RiskBound::Logistic },
+        waypoint_spacing_rad: a.spacing.unwrap_or(d.waypoint_spacing_rad),
+        trust_region: a.trust_region.unwrap_or(d.trust_region),
+        risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
+        goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
+        ..d
+    };
+    settings
+        .validate()
+        .context("plan settings (--risk, --spacing, --trust-region, --risk-weight, --goal-risk-weight)")?;
+    if !(a.candidate_inflation.is_finite() && a.candidate_inflation >= 0.0) {
+        bail!("--candidate-inflation must be ≥ 0, got {}", a.candidate_inflation);
+    }
     let (p, robot) = load_problem(&a.problem)?;
     let t0 = Instant::now();
     let spheres = p.sphere_list();
@@ -200,16 +216,6 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         let mut poses = robot.new_poses();
         robot.fk(&p.goal, &mut poses)?;
         let goal_pose = *poses.world_from_link(tip);
-        let d = SafePlanSettings::default();
-        let settings = SafePlanSettings {
-            risk_budget: a.risk,
-            bound: if a.risk_bound == BoundArg::Exact { RiskBound::Exact } else { RiskBound::Logistic },
-            waypoint_spacing_rad: a.spacing.unwrap_or(d.waypoint_spacing_rad),
-            trust_region: a.trust_region.unwrap_or(d.trust_region),
-            risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
-            goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
-            ..d
-        };
         let out = plan_safe(&robot, model.as_ref(), &spheres, &p.noise_free, &rrt.path, tip, &goal_pose, &settings);
         let mut t = out.ccik_step_times_s.clone();
         t.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));

@@ -84,6 +84,15 @@ fn dataset_train_query_eval_pipeline() {
         &ssdf(&["plan", "--problem", prob.to_str().unwrap(), "--out", path.to_str().unwrap(), "--risk", "1.5"]),
         "--risk",
     );
+    for (flag, field) in [
+        ("--spacing=0", "waypoint_spacing_rad"),
+        ("--trust-region=-0.1", "trust_region"),
+        ("--risk-weight=NaN", "risk_weight"),
+    ] {
+        let _ = std::fs::remove_file(&path);
+        fails_with(&ssdf(&["plan", "--problem", prob.to_str().unwrap(), "--out", path.to_str().unwrap(), flag]), field);
+        assert!(!path.exists(), "no path file after a bad {flag}");
+    }
 
     let out = dir.join("eval");
     ok(&ssdf(&["model", "eval", "--model", ms, "--paths", "4", "--waypoints", "20", "--out", out.to_str().unwrap()]));

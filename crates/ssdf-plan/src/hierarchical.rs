@@ -94,6 +94,40 @@ impl Default for SafePlanSettings {
     }
 }
 
+impl SafePlanSettings {
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<(), crate::PlanError> {
+        use crate::error::check;
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        check(pos(self.risk_budget) && self.risk_budget < 1.0, "risk_budget", || {
+            format!("must be in (0, 1), got {}", self.risk_budget)
+        })?;
+        check(pos(self.waypoint_spacing_rad), "waypoint_spacing_rad", || {
+            format!("must be > 0, got {}", self.waypoint_spacing_rad)
+        })?;
+        check(pos(self.trust_region), "trust_region", || format!("must be > 0, got {}", self.trust_region))?;
+        for (f, v) in [
+            ("joint_weight", self.joint_weight),
+            ("position_weight", self.position_weight),
+            ("orientation_weight", self.orientation_weight),
+            ("risk_weight", self.risk_weight),
+            ("goal_risk_weight", self.goal_risk_weight),
+            ("obstacle_margin_m", self.obstacle_margin_m),
+        ] {
+            check(nonneg(v), f, || format!("must be ≥ 0, got {v}"))?;
+        }
+        check(pos(self.joint_weight), "joint_weight", || "must be > 0 (it makes each step strictly convex)".into())?;
+        check(pos(self.cull_sigmas), "cull_sigmas", || format!("must be > 0, got {}", self.cull_sigmas))?;
+        check(pos(self.goal_position_tolerance_m), "goal_position_tolerance_m", || {
+            format!("must be > 0, got {}", self.goal_position_tolerance_m)
+        })?;
+        check(pos(self.goal_orientation_tolerance_rad), "goal_orientation_tolerance_rad", || {
+            format!("must be > 0, got {}", self.goal_orientation_tolerance_rad)
+        })
+    }
+}
+
 /// Planner status.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -408,6 +442,16 @@ pub fn plan_safe(
         // The current waypoint's own risk under a fresh evaluation (Boole sum at Δq = 0).
         let last = waypoint_risk.len() - 1;
         if ev.fresh_risk > waypoint_risk[last] {
+            if last > 0 && spent + ev.fresh_risk - waypoint_risk[last] > settings.risk_budget {
+                // The new waypoint's fresh bound breaks the budget: drop it and stop, so the
+                // returned (partial) path keeps its bound within Δ.
+                path.pop();
+                waypoint_risk.pop();
+                q = path[path.len() - 1].clone();
+                status = SafePlanStatus::Infeasible;
+                failed_step = Some(step);
+                break;
+            }
             spent += ev.fresh_risk - waypoint_risk[last];
             waypoint_risk[last] = ev.fresh_risk;
         }

@@ -4,12 +4,14 @@
 //! ([`ccik`]), with the per-pair risk functions in [`tail`].
 
 pub mod ccik;
+pub mod error;
 pub mod hierarchical;
 pub mod oracle;
 pub mod rrt_connect;
 pub mod tail;
 
 pub use ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskPair};
+pub use error::PlanError;
 pub use hierarchical::{densify, plan_safe, SafePlanOutcome, SafePlanSettings, SafePlanStatus};
 pub use oracle::OracleDistance;
 pub use rrt_connect::{path_length, rrt_connect, simplify, RrtOutcome, RrtSettings, RrtStatus};

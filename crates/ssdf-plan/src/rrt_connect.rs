@@ -30,6 +30,19 @@ impl Default for RrtSettings {
     }
 }
 
+impl RrtSettings {
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<(), crate::PlanError> {
+        use crate::error::check;
+        check(self.range.is_finite() && self.range > 0.0, "range", || format!("must be > 0, got {}", self.range))?;
+        check(self.max_attempts >= 1, "max_attempts", || "must be at least 1".into())?;
+        check(self.max_samples >= 1, "max_samples", || "must be at least 1".into())?;
+        check(self.time_limit_s.is_finite() && self.time_limit_s > 0.0, "time_limit_s", || {
+            format!("must be > 0, got {}", self.time_limit_s)
+        })
+    }
+}
+
 /// Planner status.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
