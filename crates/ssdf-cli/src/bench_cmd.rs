@@ -1,5 +1,6 @@
 //! `ssdf bench`: the paper's experiment on a problem set.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -8,6 +9,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ssdf_bench::{run_problem, write_outputs, BenchSettings};
 use ssdf_model::{DistanceModel, NeuralSdf};
+use ssdf_plan::OracleDistance;
 use ssdf_robot::RobotModel;
 use ssdf_scene::{from_mbm, generate, CoveringSettings, GenerateOutcome, GeneratorSettings, Problem};
 
@@ -45,7 +47,8 @@ pub struct BenchArgs {
     /// Seed of the planners and Monte-Carlo.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Model folder for the proposed planner (default: the shipped models/fetch).
+    /// Model folder for the proposed planner (default: the shipped models/fetch), or `oracle`
+    /// (exact robot geometry, σ = 2 cm: the planner with a perfect model).
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
     /// Skip the proposed planner (baselines only).
@@ -65,13 +68,18 @@ pub fn run(a: BenchArgs) -> Result<()> {
         bail!("--count and --samples must be at least 1");
     }
     let robot = RobotModel::fetch();
-    let model = if a.no_proposed {
+    let model: Option<Box<dyn DistanceModel>> = if a.no_proposed {
         None
     } else {
         let dir = a.model.clone().unwrap_or_else(default_model_dir);
-        let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
-        m.check_robot(&robot)?;
-        Some(m)
+        if dir.as_os_str() == "oracle" {
+            // Every set here senses with σ = 2 cm.
+            Some(Box::new(OracleDistance::new(robot.clone(), 0.02)))
+        } else {
+            let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
+            m.check_robot(&robot)?;
+            Some(Box::new(m))
+        }
     };
     let family = match a.set {
         Set::MbmTablePick => Some("table_pick_fetch"),
@@ -120,7 +128,21 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 )?
             }
         };
-        rows.extend(run_problem(&robot, model.as_ref().map(|m| m as &dyn DistanceModel), &problem, &settings));
+        let new = run_problem(&robot, model.as_deref(), &problem, &settings);
+        if !std::io::stderr().is_terminal() {
+            // No progress bar without a terminal (logs, CI): one line per problem instead.
+            let brief: Vec<String> =
+                new.iter().map(|r| format!("{} {} {:.3}", r.method, r.status, r.mc_risk)).collect();
+            eprintln!(
+                "[{}/{}] {} ({:.0} s): {}",
+                i + 1,
+                a.count,
+                problem.name,
+                t0.elapsed().as_secs_f64(),
+                brief.join(", ")
+            );
+        }
+        rows.extend(new);
         bar.inc(1);
     }
     bar.finish_and_clear();

@@ -26,6 +26,8 @@ struct Cli {
 enum Command {
     /// Run one tabletop problem end to end: the uncertainty-unaware and the proposed plan, their
     /// Monte-Carlo risk, figures and a 3-D view (no downloads, no training: the shipped model).
+    ///
+    /// Example: ssdf demo --seed 0 --out demo-out
     Demo(demo_cmd::DemoArgs),
     /// Inspect a robot model: joints, planning group, geometry, FK and link distances.
     #[command(subcommand)]
@@ -34,14 +36,28 @@ enum Command {
     #[command(subcommand)]
     Scene(scene_cmd::SceneCommand),
     /// Generate training data for the stochastic SDF (the paper's sizes by default).
+    ///
+    /// Example: ssdf dataset --out data/fetch --seed 0
+    ///          ssdf dataset --out data/tiny --configs 20 --random 50
     Dataset(dataset_cmd::DatasetArgs),
     /// Train the stochastic SDF on a dataset (negative ELBO, Adam), checkpointing every epoch.
+    ///
+    /// Example: ssdf train --data data/fetch --out models/mine --epochs 120 --lr 1e-3 --schedule cosine
+    ///          ssdf train --data data/fetch --out models/mine --epochs 200 --resume
     Train(train_cmd::TrainArgs),
     /// Plan: the proposed chance-constrained planner or the inflated RRT-Connect baseline.
+    ///
+    /// Example: ssdf plan --problem p.json --out path.json
+    ///          ssdf plan --problem p.json --method inflated --inflation 0.2 --out base.json --json
     Plan(plan_cmd::PlanArgs),
     /// The paper's experiment: baselines and the proposed planner on a problem set.
+    ///
+    /// Example: ssdf bench --set paper --count 50 --out bench/
+    ///          ssdf bench --set mbm-table-pick --count 10 --samples 5000 --out bench-mbm/
     Bench(bench_cmd::BenchArgs),
     /// Monte-Carlo collision risk of a planned path.
+    ///
+    /// Example: ssdf risk --problem p.json --path path.json --samples 20000 --json
     Risk(risk_cmd::RiskArgs),
     /// Query or evaluate a trained stochastic SDF.
     #[command(subcommand)]
