@@ -89,6 +89,9 @@ pub struct Row {
     pub time_total_s: f64,
     /// Seed.
     pub seed: u64,
+    /// Proposed: distance of the path's final tip position from the goal pose (m); NaN for the
+    /// baselines (their paths end at the goal configuration).
+    pub goal_error_m: f64,
 }
 
 fn snake<T: Serialize>(v: &T) -> String {
@@ -146,6 +149,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             time_safe_s: 0.0,
             time_total_s: t,
             seed: s.seed,
+            goal_error_m: f64::NAN,
         });
     }
     if let (true, Some(model)) = (s.proposed, model) {
@@ -166,6 +170,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             time_safe_s: 0.0,
             time_total_s: t_cand,
             seed: s.seed,
+            goal_error_m: f64::NAN,
         };
         if let (Some((cand, init)), Some(tip)) = (candidate0, robot.tip_link()) {
             let mut poses = robot.new_poses();
@@ -177,6 +182,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.status = snake(&out.status);
             row.success = out.status == SafePlanStatus::Solved;
             row.risk_bound = out.risk_bound;
+            row.goal_error_m = out.final_position_error_m;
             row.time_safe_s = out.total_time_s;
             row.time_total_s = t_cand + out.total_time_s;
             if out.path.len() >= 2 {
@@ -215,11 +221,11 @@ pub const PAPER_TABLE: [(&str, &str); 5] = [
 /// Writes raw.csv, summary.md, risk_cdf.png and calibration.png into `dir`.
 pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), BenchError> {
     let werr = |p: &Path, e: String| BenchError::Write { path: p.display().to_string(), message: e };
-    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed\n");
+    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m\n");
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6}",
             r.problem,
             r.method,
             r.status,
@@ -234,7 +240,8 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
             r.time_candidate_s,
             r.time_safe_s,
             r.time_total_s,
-            r.seed
+            r.seed,
+            r.goal_error_m
         );
     }
     let p = dir.join("raw.csv");
@@ -286,6 +293,23 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
         let within = prop.iter().filter(|r| r.success && r.mc_ci_lo <= r.risk_bound).count();
         let solved = prop.iter().filter(|r| r.success).count();
         let _ = writeln!(md, "MC risk ≤ bound (within the 95 % interval) on {within} of {solved} solved problems.");
+        // Unsolved runs still return the path up to where they stopped: how far, and how safe.
+        let partial: Vec<&&Row> = prop.iter().filter(|r| !r.success && r.mc_risk.is_finite()).collect();
+        if !partial.is_empty() {
+            let med = |mut v: Vec<f64>| {
+                v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+                v[v.len() / 2]
+            };
+            let within = partial.iter().filter(|r| r.mc_ci_lo <= r.risk_bound).count();
+            let _ = writeln!(
+                md,
+                "Unsolved proposed runs ({}): median distance left to the goal {:.3} m; their partial paths' MC risk {:.4} (median), ≤ bound (within the 95 % interval) on {within} of {}.",
+                partial.len(),
+                med(partial.iter().map(|r| r.goal_error_m).collect()),
+                med(partial.iter().map(|r| r.mc_risk).collect()),
+                partial.len()
+            );
+        }
     }
     let p = dir.join("summary.md");
     std::fs::write(&p, md).map_err(|e| werr(&p, e.to_string()))?;

@@ -18,6 +18,7 @@
 //!   pairs plus that screened mass: an honest Boole bound.
 
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::tail::RiskBound;
@@ -136,13 +137,34 @@ struct Kept<'a> {
 }
 
 impl Kept<'_> {
-    /// (S, ∇S, ∇²S) at dq.
+    /// (S, ∇S, ∇²S) at dq; parallel over chunks of pairs when there are many.
     fn eval(&self, bound: RiskBound, dq: &DVector<f64>, want_hess: bool) -> (f64, DVector<f64>, DMatrix<f64>) {
+        const CHUNK: usize = 256;
+        let m = self.margin.len();
+        if m <= 2 * CHUNK {
+            return self.eval_range(bound, dq, want_hess, 0..m);
+        }
+        // Chunk results are collected in order and summed sequentially: bit-reproducible
+        // whatever the thread count.
+        let parts: Vec<_> = (0..m.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| self.eval_range(bound, dq, want_hess, c * CHUNK..((c + 1) * CHUNK).min(m)))
+            .collect();
+        parts.into_iter().reduce(|a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2)).expect("at least one chunk")
+    }
+
+    fn eval_range(
+        &self,
+        bound: RiskBound,
+        dq: &DVector<f64>,
+        want_hess: bool,
+        range: std::ops::Range<usize>,
+    ) -> (f64, DVector<f64>, DMatrix<f64>) {
         let n = dq.len();
         let mut s = 0.0;
         let mut g = DVector::zeros(n);
         let mut hm = DMatrix::zeros(n, if want_hess { n } else { 0 });
-        for i in 0..self.margin.len() {
+        for i in range {
             let gr = self.grads[i];
             let x = (self.margin[i] + gr.iter().zip(dq.iter()).map(|(a, b)| a * b).sum::<f64>()) * self.inv_sigma[i];
             let (v, d1, d2) = bound.eval(x);
@@ -172,6 +194,19 @@ impl Kept<'_> {
     }
 
     fn value(&self, bound: RiskBound, dq: &DVector<f64>) -> f64 {
+        let term = |i: usize| {
+            let x = (self.margin[i] + self.grads[i].iter().zip(dq.iter()).map(|(a, b)| a * b).sum::<f64>())
+                * self.inv_sigma[i];
+            bound.value(x)
+        };
+        if self.margin.len() > 512 {
+            let m = self.margin.len();
+            let parts: Vec<f64> = (0..m.div_ceil(256))
+                .into_par_iter()
+                .map(|c| (c * 256..((c + 1) * 256).min(m)).map(term).sum())
+                .collect();
+            return parts.iter().sum();
+        }
         (0..self.margin.len())
             .map(|i| {
                 let x = (self.margin[i] + self.grads[i].iter().zip(dq.iter()).map(|(a, b)| a * b).sum::<f64>())

@@ -1,0 +1,58 @@
+//! `write_outputs` against hand-computed statistics.
+use ssdf_bench::{write_outputs, Row};
+
+fn row(problem: &str, method: &str, success: bool, risk: f64, bound: f64, goal_error_m: f64) -> Row {
+    Row {
+        problem: problem.into(),
+        method: method.into(),
+        status: if success { "solved".into() } else { "infeasible".into() },
+        success,
+        ee_displacement_m: 1.0,
+        path_length_rad: 2.0,
+        mc_risk: risk,
+        mc_ci_lo: risk - 0.01,
+        mc_ci_hi: risk + 0.01,
+        risk_bound: bound,
+        initial_risk: f64::NAN,
+        time_candidate_s: 0.5,
+        time_safe_s: 0.0,
+        time_total_s: 0.5,
+        seed: 7,
+        goal_error_m,
+    }
+}
+
+#[test]
+fn summary_and_csv_hold_the_rows_statistics() {
+    let dir = std::env::temp_dir().join(format!("ssdf-bench-out-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rows = vec![
+        row("a", "inflated_0", true, 0.2, f64::NAN, f64::NAN),
+        row("b", "inflated_0", true, 0.4, f64::NAN, f64::NAN),
+        row("c", "inflated_0", true, 0.9, f64::NAN, f64::NAN),
+        row("d", "inflated_0", false, f64::NAN, f64::NAN, f64::NAN),
+        row("a", "proposed", true, 0.05, 0.1, 0.0),
+        row("b", "proposed", false, 0.02, 0.1, 0.3),
+        row("c", "proposed", false, 0.5, 0.1, 0.1),
+    ];
+    write_outputs(&dir, &rows, "test header").unwrap();
+    let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
+    // Solved inflated_0 risks 0.2, 0.4, 0.9: mean 0.5, population sd √(0.26/3) = 0.294.
+    assert!(md.contains("| inflated_0 | 3/4 |"), "{md}");
+    assert!(md.contains("0.50 ± 0.29"), "{md}");
+    assert!(md.contains("MC risk ≤ bound (within the 95 % interval) on 1 of 1 solved problems."), "{md}");
+    // Unsolved proposed: goal errors 0.3, 0.1 → median (upper) 0.3; risks 0.02, 0.5; the
+    // second (lo 0.49 > bound 0.1) violates.
+    assert!(md.contains("Unsolved proposed runs (2): median distance left to the goal 0.300 m"), "{md}");
+    assert!(md.contains("on 1 of 2."), "{md}");
+    let csv = std::fs::read_to_string(dir.join("raw.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 1 + rows.len());
+    assert!(lines[0].starts_with("problem,method,status,success,") && lines[0].ends_with(",seed,goal_error_m"));
+    let c = lines.iter().find(|l| l.starts_with("c,proposed,")).expect("row c/proposed");
+    assert!(c.starts_with("c,proposed,infeasible,false,") && c.ends_with(",7,0.100000"), "{c}");
+    for f in ["risk_cdf.png", "calibration.png"] {
+        assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
