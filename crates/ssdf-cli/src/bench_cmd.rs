@@ -77,7 +77,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
             Some(Box::new(OracleDistance::new(robot.clone(), 0.02)))
         } else {
             let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
-            m.check_robot(&robot)?;
+            let m = m.for_robot(&robot)?;
             Some(Box::new(m))
         }
     };

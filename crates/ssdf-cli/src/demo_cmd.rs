@@ -131,7 +131,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let robot = RobotModel::fetch();
     let model_dir = a.model.clone().unwrap_or_else(default_model_dir);
     let model = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
-    model.check_robot(&robot)?;
+    let model = model.for_robot(&robot)?;
 
     // 1. The problem.
     let t0 = Instant::now();

@@ -90,7 +90,7 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
         ModelCommand::Query { model, robot, q, points, json } => {
             let robot = robot.load()?;
             let (_, m) = load(&model)?;
-            m.check_robot(&robot)?;
+            let m = m.for_robot(&robot)?;
             let q = parse_q(&robot, &q)?;
             let pts: Vec<[f64; 3]> = crate::robot_cmd::read_points(&points)?.iter().map(|p| [p.x, p.y, p.z]).collect();
             let mut e = DistanceEval::default();

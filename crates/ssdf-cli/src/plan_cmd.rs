@@ -206,7 +206,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             Box::new(OracleDistance::new(robot.clone(), p.sensing.sigma_m()))
         } else {
             let m = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
-            m.check_robot(&robot)?;
+            let m = m.for_robot(&robot)?;
             Box::new(m)
         };
         let tip = robot.tip_link().or_else(|| p.goal_pose.as_ref().and_then(|g| robot.link_index(&g.link).ok()));

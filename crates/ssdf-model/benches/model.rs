@@ -47,7 +47,7 @@ fn bench(c: &mut Criterion) {
     g.finish();
 
     // A NeuralSdf with random weights costs the same as a trained one.
-    let sdf = NeuralSdf { net: net.clone(), config: dummy_config() };
+    let sdf = NeuralSdf { net: net.clone(), config: dummy_config(), periodic: Vec::new() };
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let q = [0.1, 1.32, 1.4, -0.2, 1.72, 0.0, 1.66, 0.0];
     for n in [200usize, 1000] {

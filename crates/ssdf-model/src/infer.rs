@@ -71,6 +71,12 @@ pub struct NeuralSdf {
     pub net: StochasticSdfNet,
     /// Its `config.json`.
     pub config: ModelConfig,
+    /// Per joint: continuous (2π-periodic), so inputs are wrapped into [−π, π] — the range the
+    /// training configurations were drawn from — before encoding. Set by
+    /// [`NeuralSdf::for_robot`]; empty = no wrapping. Without it a planner's path that winds a
+    /// continuous joint past ±π (allowed: the geometry is periodic) would query the network far
+    /// outside its training distribution.
+    pub periodic: Vec<bool>,
 }
 
 const CHUNK: usize = 128;
@@ -81,7 +87,19 @@ impl NeuralSdf {
         let config = read_config(dir)?;
         let net =
             StochasticSdfNet::load(&dir.join("model.safetensors"), config.joint_names.len(), config.link_names.len())?;
-        Ok(Self { net, config })
+        Ok(Self { net, config, periodic: Vec::new() })
+    }
+
+    /// [`NeuralSdf::check_robot`], then wraps the robot's continuous joints into [−π, π] on
+    /// every evaluation (exact: the robot's geometry is 2π-periodic in them).
+    pub fn for_robot(mut self, robot: &RobotModel) -> Result<Self, ModelError> {
+        self.check_robot(robot)?;
+        self.periodic = robot
+            .group()
+            .iter()
+            .map(|&j| robot.joints()[j].kind == ssdf_robot::JointKind::Continuous && robot.joints()[j].limits.is_none())
+            .collect();
+        Ok(self)
     }
 
     /// Checks that the model was trained for this robot: same planning-group joints and the
@@ -157,7 +175,14 @@ impl NeuralSdf {
                     let r = pts.len();
                     input.resize(r * d, 0.0);
                     qf.clear();
-                    qf.extend(qrows.iter().map(|&v| v as f32));
+                    qf.extend(qrows.iter().enumerate().map(|(i, &v)| {
+                        if self.periodic.get(i % n).copied().unwrap_or(false) {
+                            let tau = std::f64::consts::TAU;
+                            (v - tau * (v / tau).round()) as f32
+                        } else {
+                            v as f32
+                        }
+                    }));
                     for (i, p) in pts.iter().enumerate() {
                         let x = [p[0] as f32, p[1] as f32, p[2] as f32];
                         encode(&qf[i * n..(i + 1) * n], &x, &mut input[i * d..(i + 1) * d]);

@@ -69,6 +69,34 @@ fn training_reduces_loss_and_model_round_trips() {
     assert!((e2.mean(1, 4) - e.mean(1, 4)).abs() < 1e-6);
     assert!(model.eval_points(&q[..7], &pts, &mut e2).is_err());
 
+    // Bound to the robot, the continuous joints (upperarm roll, forearm roll, wrist roll) are
+    // 2π-periodic inputs, as the geometry is: q and q ± 2π give the same μ, σ and ∂μ/∂q.
+    let fetch = RobotModel::fetch();
+    let continuous: Vec<usize> = fetch
+        .group()
+        .iter()
+        .enumerate()
+        .filter(|(_, &j)| fetch.joints()[j].kind == ssdf_robot::JointKind::Continuous)
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(continuous, vec![3, 5, 7], "Fetch's continuous joints in arm_with_torso");
+    let bound = NeuralSdf::load(&dir).unwrap().for_robot(&fetch).unwrap();
+    let mut wound = q;
+    wound[3] -= std::f64::consts::TAU;
+    wound[7] += 2.0 * std::f64::consts::TAU;
+    let (mut a, mut b) = (DistanceEval::default(), DistanceEval::default());
+    bound.eval_points(&q, &pts, &mut a).unwrap();
+    bound.eval_points(&wound, &pts, &mut b).unwrap();
+    for i in 0..a.mean.len() {
+        assert!((a.mean[i] - b.mean[i]).abs() < 1e-5 && (a.std[i] - b.std[i]).abs() < 1e-5, "output {i}");
+    }
+    for i in 0..a.dmean_dq.len() {
+        assert!((a.dmean_dq[i] - b.dmean_dq[i]).abs() < 1e-4, "jacobian {i}");
+    }
+    // The unbound model takes raw values (different outputs far outside the training range).
+    model.eval_points(&wound, &pts, &mut b).unwrap();
+    assert!((0..a.mean.len()).any(|i| (a.mean[i] - b.mean[i]).abs() > 1e-4));
+
     // Corrupt weights are rejected with the file named.
     let w = dir.join("model.safetensors");
     let bytes = std::fs::read(&w).unwrap();

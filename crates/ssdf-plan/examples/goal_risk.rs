@@ -17,7 +17,7 @@ fn main() {
     }
     let p = Problem::read(std::path::Path::new(&args[1])).unwrap();
     let robot = p.robot.load().unwrap();
-    let model = NeuralSdf::load(std::path::Path::new(&args[2])).unwrap();
+    let model = NeuralSdf::load(std::path::Path::new(&args[2])).unwrap().for_robot(&robot).unwrap();
     let tip = robot.tip_link().unwrap();
     let mut poses = robot.new_poses();
     robot.fk(&p.goal, &mut poses).unwrap();

@@ -12,8 +12,8 @@ fn main() {
     let p = Problem::read(std::path::Path::new(&args[1])).unwrap();
     let path: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&args[2]).unwrap()).unwrap();
     let i: usize = args[3].parse().unwrap();
-    let model = NeuralSdf::load(std::path::Path::new(&args[4])).unwrap();
     let robot = p.robot.load().unwrap();
+    let model = NeuralSdf::load(std::path::Path::new(&args[4])).unwrap().for_robot(&robot).unwrap();
     let wps: Vec<Vec<f64>> = serde_json::from_value(path["waypoints"].clone()).unwrap();
     let q = &wps[i];
     let mut poses = robot.new_poses();
