@@ -206,6 +206,24 @@ impl NeuralSdf {
         Ok(())
     }
 
+    /// One configuration × many points, optionally without ∂μ/∂q.
+    fn eval_one_config(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        with_jacobian: bool,
+        out: &mut DistanceEval,
+    ) -> Result<(), ModelError> {
+        if q.len() != self.net.n_q {
+            return Err(ModelError::Settings {
+                field: "q",
+                message: format!("the model has {} joints, got {} values", self.net.n_q, q.len()),
+            });
+        }
+        let qs: Vec<f64> = q.iter().copied().cycle().take(q.len() * points.len()).collect();
+        self.eval_rows_opt(&qs, points, with_jacobian, out)
+    }
+
     /// Many configurations (`[m, n]`) × one point.
     pub fn eval_configs(&self, qs: &[f64], point: [f64; 3], out: &mut DistanceEval) -> Result<(), ModelError> {
         let m = qs.len() / self.net.n_q.max(1);
@@ -221,14 +239,7 @@ impl DistanceModel for NeuralSdf {
         self.net.n_q
     }
     fn eval_points(&self, q: &[f64], points: &[[f64; 3]], out: &mut DistanceEval) -> Result<(), ModelError> {
-        if q.len() != self.net.n_q {
-            return Err(ModelError::Settings {
-                field: "q",
-                message: format!("the model has {} joints, got {} values", self.net.n_q, q.len()),
-            });
-        }
-        let qs: Vec<f64> = q.iter().copied().cycle().take(q.len() * points.len()).collect();
-        self.eval_rows(&qs, points, out)
+        self.eval_one_config(q, points, true, out)
     }
     fn eval_points_no_jacobian(
         &self,
@@ -236,13 +247,6 @@ impl DistanceModel for NeuralSdf {
         points: &[[f64; 3]],
         out: &mut DistanceEval,
     ) -> Result<(), ModelError> {
-        if q.len() != self.net.n_q {
-            return Err(ModelError::Settings {
-                field: "q",
-                message: format!("the model has {} joints, got {} values", self.net.n_q, q.len()),
-            });
-        }
-        let qs: Vec<f64> = q.iter().copied().cycle().take(q.len() * points.len()).collect();
-        self.eval_rows_opt(&qs, points, false, out)
+        self.eval_one_config(q, points, false, out)
     }
 }

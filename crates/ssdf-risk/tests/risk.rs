@@ -83,3 +83,23 @@ fn analytic_half_space_case() {
     let b = per_sphere_risk(&robot, &[], &spheres, 0.02, &path, &s);
     assert!(b.ci95[0] <= want && want <= b.ci95[1], "{b:?}");
 }
+
+/// The generator keeps only problems whose goal state is safe by its estimate
+/// 1 − Π(1 − Q(m_r/σ)); the Monte-Carlo risk of the goal state alone (independent: sampled
+/// sphere positions against the robot's spheres) must agree that the goal is safe.
+#[test]
+fn generated_goals_are_safe_by_monte_carlo() {
+    let robot = RobotModel::fetch();
+    let settings = GeneratorSettings::default();
+    let max = settings.max_goal_risk.expect("the default set filters goals");
+    for seed in 0u64..4 {
+        let GenerateOutcome::Generated(p, _) = generate(&robot, seed, &settings) else { panic!("seed {seed}") };
+        let spheres = p.sphere_list();
+        let sigma = p.sensing.sigma_m();
+        let est = ssdf_scene::state_risk_estimate(&robot, &p.goal, &spheres, sigma);
+        assert!(est <= max, "seed {seed}: estimate {est}");
+        let s = RiskSettings { samples: 20_000, seed, ..Default::default() };
+        let mc = mc_risk(&robot, &p.noise_free, &spheres, sigma, &[p.goal.clone(), p.goal.clone()], &s);
+        assert!(mc.ci95[0] <= 2.0 * max, "seed {seed}: goal-state MC risk {} {:?} (estimate {est})", mc.risk, mc.ci95);
+    }
+}

@@ -204,13 +204,7 @@ fn normal_tail(x: f64) -> f64 {
 /// union of parts it is an estimate (used to select and filter goals, not as a guarantee — the
 /// Monte-Carlo estimator in `ssdf-risk` is the reference).
 pub fn state_risk_estimate(robot: &RobotModel, q: &[f64], spheres: &[([f64; 3], f64)], sigma_m: f64) -> f64 {
-    let mut poses = robot.new_poses();
-    robot.fk_unchecked(q, &mut poses);
-    let links: Vec<(usize, Isometry3<f64>)> = (0..robot.links().len())
-        .filter(|&l| !robot.links()[l].shapes.is_empty())
-        .map(|l| (l, *poses.world_from_link(l)))
-        .collect();
-    links_risk_estimate(robot, &links, spheres, sigma_m)
+    1.0 - state_sphere_risks(robot, q, spheres, sigma_m).iter().map(|p| 1.0 - p).product::<f64>()
 }
 
 /// [`state_risk_estimate`] for the given links at the given poses only (a lower bound of the
