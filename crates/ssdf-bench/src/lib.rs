@@ -48,11 +48,21 @@ pub struct BenchSettings {
     pub seed: u64,
     /// Run the proposed planner.
     pub proposed: bool,
+    /// The proposed planner's model-error margin (m), see `SafePlanSettings::model_margin_m`.
+    #[serde(default)]
+    pub model_margin_m: f64,
 }
 
 impl Default for BenchSettings {
     fn default() -> Self {
-        Self { inflations: vec![0.0, 0.2, 0.4, 0.6], risk_budget: 0.1, mc_samples: 20_000, seed: 0, proposed: true }
+        Self {
+            inflations: vec![0.0, 0.2, 0.4, 0.6],
+            risk_budget: 0.1,
+            mc_samples: 20_000,
+            seed: 0,
+            proposed: true,
+            model_margin_m: 0.0,
+        }
     }
 }
 
@@ -176,7 +186,8 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let mut poses = robot.new_poses();
             robot.fk_unchecked(&p.goal, &mut poses);
             let goal_pose = *poses.world_from_link(tip);
-            let settings = SafePlanSettings { risk_budget: s.risk_budget, ..Default::default() };
+            let settings =
+                SafePlanSettings { risk_budget: s.risk_budget, model_margin_m: s.model_margin_m, ..Default::default() };
             let out = plan_safe(robot, model, &spheres, &p.noise_free, &cand, tip, &goal_pose, &settings);
             row.initial_risk = init;
             row.status = snake(&out.status);

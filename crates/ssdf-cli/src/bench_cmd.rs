@@ -54,6 +54,10 @@ pub struct BenchArgs {
     /// Skip the proposed planner (baselines only).
     #[arg(long)]
     no_proposed: bool,
+    /// Margin (m) subtracted from the network's distances in the proposed planner (its own error
+    /// near contact; 0 = the paper's formulation).
+    #[arg(long, default_value_t = 0.0)]
+    model_margin: f64,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
     mbm_dir: PathBuf,
@@ -100,8 +104,12 @@ pub fn run(a: BenchArgs) -> Result<()> {
         mc_samples: a.samples,
         seed: a.seed,
         proposed: !a.no_proposed,
+        model_margin_m: a.model_margin,
         ..Default::default()
     };
+    if !(a.model_margin.is_finite() && a.model_margin >= 0.0) {
+        bail!("--model-margin must be ≥ 0 m, got {}", a.model_margin);
+    }
     let bar = ProgressBar::new(a.count as u64);
     bar.set_style(
         ProgressStyle::with_template("bench [{bar:30}] {pos}/{len} problems ({eta} left)")

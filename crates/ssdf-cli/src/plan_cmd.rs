@@ -77,6 +77,10 @@ pub struct PlanArgs {
     /// Weight h while the tip is driven onto the goal pose after the candidate's end.
     #[arg(long)]
     goal_risk_weight: Option<f64>,
+    /// Margin (m) subtracted from the network's distances: its own error near contact (0 = the
+    /// paper's formulation).
+    #[arg(long)]
+    model_margin: Option<f64>,
     /// Seed of the candidate planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -136,6 +140,7 @@ impl PlanArgs {
             trust_region: None,
             risk_weight: None,
             goal_risk_weight: None,
+            model_margin: None,
             seed,
             out,
             json: false,
@@ -163,6 +168,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         trust_region: a.trust_region.unwrap_or(d.trust_region),
         risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
+        model_margin_m: a.model_margin.unwrap_or(d.model_margin_m),
         ..d
     };
     settings

@@ -57,6 +57,10 @@ pub struct SafePlanSettings {
     pub goal_risk_weight: f64,
     /// Per-pair risk bound.
     pub bound: RiskBound,
+    /// Subtracted from every network distance μ before its tail is taken (m): a margin for the
+    /// model's own error near contact, which the paper's bound assumes to be zero. 0 = the
+    /// paper's formulation.
+    pub model_margin_m: f64,
     /// Culling threshold in units of σ_cull.
     pub cull_sigmas: f64,
     /// Clearance kept from noise-free obstacles and between self-collision pairs (m): the
@@ -84,6 +88,7 @@ impl Default for SafePlanSettings {
             risk_weight: 1000.0,
             goal_risk_weight: 1.0,
             bound: RiskBound::Exact,
+            model_margin_m: 0.0,
             cull_sigmas: 6.0,
             obstacle_margin_m: 0.01,
             goal_position_tolerance_m: 1e-3,
@@ -114,6 +119,7 @@ impl SafePlanSettings {
             ("risk_weight", self.risk_weight),
             ("goal_risk_weight", self.goal_risk_weight),
             ("obstacle_margin_m", self.obstacle_margin_m),
+            ("model_margin_m", self.model_margin_m),
         ] {
             check(nonneg(v), f, || format!("must be ≥ 0, got {v}"))?;
         }
@@ -273,7 +279,7 @@ impl Planner<'_> {
                 let r = self.spheres[*si].1;
                 for (j, m) in mask.iter_mut().enumerate() {
                     if *m {
-                        let x = (e.mean(row, j) - r - reach[j]) / e.std(row, j).max(1e-6);
+                        let x = (e.mean(row, j) - r - reach[j] - self.s.model_margin_m) / e.std(row, j).max(1e-6);
                         if x >= self.s.cull_sigmas {
                             culled_mass += bound.value(x);
                             *m = false;
@@ -295,7 +301,7 @@ impl Planner<'_> {
             for (j, &m) in mask.iter().enumerate() {
                 if m {
                     pairs.push(RiskPair {
-                        margin_m: e.mean(row, j) - r,
+                        margin_m: e.mean(row, j) - r - self.s.model_margin_m,
                         sigma_m: e.std(row, j).max(1e-6),
                         grad: e.dmean_dq(row, j).to_vec(),
                     });
