@@ -61,7 +61,7 @@ impl Default for BenchSettings {
             mc_samples: 20_000,
             seed: 0,
             proposed: true,
-            model_margin_m: 0.0,
+            model_margin_m: 0.02,
         }
     }
 }

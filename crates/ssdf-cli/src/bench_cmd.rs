@@ -55,9 +55,9 @@ pub struct BenchArgs {
     #[arg(long)]
     no_proposed: bool,
     /// Margin (m) subtracted from the network's distances in the proposed planner (its own error
-    /// near contact; 0 = the paper's formulation).
-    #[arg(long, default_value_t = 0.0)]
-    model_margin: f64,
+    /// near contact; default 0.02, or 0 with `--model oracle`; 0 = the paper's formulation).
+    #[arg(long)]
+    model_margin: Option<f64>,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
     mbm_dir: PathBuf,
@@ -104,11 +104,15 @@ pub fn run(a: BenchArgs) -> Result<()> {
         mc_samples: a.samples,
         seed: a.seed,
         proposed: !a.no_proposed,
-        model_margin_m: a.model_margin,
+        model_margin_m: a.model_margin.unwrap_or(if a.model.as_deref() == Some(std::path::Path::new("oracle")) {
+            0.0
+        } else {
+            BenchSettings::default().model_margin_m
+        }),
         ..Default::default()
     };
-    if !(a.model_margin.is_finite() && a.model_margin >= 0.0) {
-        bail!("--model-margin must be ≥ 0 m, got {}", a.model_margin);
+    if !(settings.model_margin_m.is_finite() && settings.model_margin_m >= 0.0) {
+        bail!("--model-margin must be ≥ 0 m, got {}", settings.model_margin_m);
     }
     let bar = ProgressBar::new(a.count as u64);
     bar.set_style(

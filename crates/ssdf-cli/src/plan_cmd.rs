@@ -2,7 +2,7 @@
 //! chance-constrained hierarchical planner (Alg. 1).
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -77,8 +77,8 @@ pub struct PlanArgs {
     /// Weight h while the tip is driven onto the goal pose after the candidate's end.
     #[arg(long)]
     goal_risk_weight: Option<f64>,
-    /// Margin (m) subtracted from the network's distances: its own error near contact (0 = the
-    /// paper's formulation).
+    /// Margin (m) subtracted from the network's distances: its own error near contact (default
+    /// 0.02; 0 = the paper's formulation).
     #[arg(long)]
     model_margin: Option<f64>,
     /// Seed of the candidate planner.
@@ -168,7 +168,12 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         trust_region: a.trust_region.unwrap_or(d.trust_region),
         risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
-        model_margin_m: a.model_margin.unwrap_or(d.model_margin_m),
+        // The oracle's distances are exact: no model-error margin unless asked for.
+        model_margin_m: a.model_margin.unwrap_or(if a.model.as_deref() == Some(Path::new("oracle")) {
+            0.0
+        } else {
+            d.model_margin_m
+        }),
         ..d
     };
     settings

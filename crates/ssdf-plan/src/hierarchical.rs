@@ -58,8 +58,10 @@ pub struct SafePlanSettings {
     /// Per-pair risk bound.
     pub bound: RiskBound,
     /// Subtracted from every network distance μ before its tail is taken (m): a margin for the
-    /// model's own error near contact, which the paper's bound assumes to be zero. 0 = the
-    /// paper's formulation.
+    /// model's own error near contact, which the paper's bound assumes to be zero (0 = the
+    /// paper's formulation). Default 2 cm, the shipped network's error near objects on planned
+    /// paths; on the 50-problem paper set it cut partial paths whose Monte-Carlo risk exceeds
+    /// their bound from 13 to 3 of 47 (`docs/RESULTS.md`).
     pub model_margin_m: f64,
     /// Culling threshold in units of σ_cull.
     pub cull_sigmas: f64,
@@ -88,7 +90,7 @@ impl Default for SafePlanSettings {
             risk_weight: 1000.0,
             goal_risk_weight: 1.0,
             bound: RiskBound::Exact,
-            model_margin_m: 0.0,
+            model_margin_m: 0.02,
             cull_sigmas: 6.0,
             obstacle_margin_m: 0.01,
             goal_position_tolerance_m: 1e-3,
