@@ -179,19 +179,7 @@ pub struct SafePlanOutcome {
     pub mean_pairs_per_step: f64,
 }
 
-/// Densifies a path so consecutive waypoints are at most `spacing` apart.
-pub fn densify(path: &[Vec<f64>], spacing: f64) -> Vec<Vec<f64>> {
-    let mut out = vec![path[0].clone()];
-    for w in path.windows(2) {
-        let d = w[0].iter().zip(&w[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
-        let n = ((d / spacing).ceil() as usize).max(1);
-        for i in 1..=n {
-            let t = i as f64 / n as f64;
-            out.push(w[0].iter().zip(&w[1]).map(|(a, b)| a + t * (b - a)).collect());
-        }
-    }
-    out
-}
+pub use ssdf_scene::densify;
 
 /// Pose error [Δposition; rotation vector] from `current` to `target`.
 fn pose_error(current: &Isometry3<f64>, target: &Isometry3<f64>) -> [f64; 6] {

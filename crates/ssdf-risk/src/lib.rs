@@ -40,8 +40,7 @@ pub fn waypoint_state_indices(path: &[Vec<f64>]) -> Vec<usize> {
     let mut out = vec![0];
     let mut at = 0;
     for w in path.windows(2) {
-        let d = w[0].iter().zip(&w[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
-        at += ((d / MOTION_RESOLUTION).ceil() as usize).max(1);
+        at += ssdf_scene::segment_steps(&w[0], &w[1], MOTION_RESOLUTION);
         out.push(at);
     }
     out
@@ -49,16 +48,7 @@ pub fn waypoint_state_indices(path: &[Vec<f64>]) -> Vec<usize> {
 
 /// States of a path at the checker's resolution (waypoints included).
 pub fn path_states(path: &[Vec<f64>]) -> Vec<Vec<f64>> {
-    let mut out = vec![path[0].clone()];
-    for w in path.windows(2) {
-        let d = w[0].iter().zip(&w[1]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
-        let n = ((d / MOTION_RESOLUTION).ceil() as usize).max(1);
-        for i in 1..=n {
-            let t = i as f64 / n as f64;
-            out.push(w[0].iter().zip(&w[1]).map(|(a, b)| a + t * (b - a)).collect());
-        }
-    }
-    out
+    ssdf_scene::densify(path, MOTION_RESOLUTION)
 }
 
 impl SweptPath {

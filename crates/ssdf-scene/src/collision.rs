@@ -16,6 +16,28 @@ use crate::primitives::{Obstacle, Primitive};
 /// 1/32 ≈ 0.031.
 pub const MOTION_RESOLUTION: f64 = 1.0 / 32.0;
 
+/// Interpolation steps for the segment `a → b` so no step exceeds `spacing` (joint-space norm).
+pub fn segment_steps(a: &[f64], b: &[f64], spacing: f64) -> usize {
+    let d = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+    ((d / spacing).ceil() as usize).max(1)
+}
+
+/// Densifies a path so consecutive states are at most `spacing` apart (joint-space norm),
+/// keeping every original waypoint. With `spacing = MOTION_RESOLUTION` these are exactly the
+/// states the motion checker and the Monte-Carlo risk test.
+pub fn densify(path: &[Vec<f64>], spacing: f64) -> Vec<Vec<f64>> {
+    let Some(first) = path.first() else { return Vec::new() };
+    let mut out = vec![first.clone()];
+    for w in path.windows(2) {
+        let n = segment_steps(&w[0], &w[1], spacing);
+        for i in 1..=n {
+            let t = i as f64 / n as f64;
+            out.push(w[0].iter().zip(&w[1]).map(|(a, b)| a + t * (b - a)).collect());
+        }
+    }
+    out
+}
+
 const CELL_M: f64 = 0.1;
 
 /// What a state collides with.
@@ -295,8 +317,7 @@ impl CollisionWorld {
     /// Checks the straight joint-space segment a → b at [`MOTION_RESOLUTION`] (end points
     /// included).
     pub fn motion_valid(&self, robot: &RobotModel, a: &[f64], b: &[f64], poses: &mut LinkPoses) -> bool {
-        let dist = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
-        let n = ((dist / MOTION_RESOLUTION).ceil() as usize).max(1);
+        let n = segment_steps(a, b, MOTION_RESOLUTION);
         let mut q = vec![0.0; a.len()];
         // Check the far end first, then bisect-order interior states (fails fast on collisions).
         let mut order: Vec<usize> = (0..=n).collect();

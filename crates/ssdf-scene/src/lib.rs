@@ -13,7 +13,7 @@ pub mod mbm;
 pub mod primitives;
 pub mod problem;
 
-pub use collision::{CollisionWorld, Contact, MOTION_RESOLUTION};
+pub use collision::{densify, segment_steps, CollisionWorld, Contact, MOTION_RESOLUTION};
 pub use covering::{cover, Covering, CoveringSettings};
 pub use error::SceneError;
 pub use generator::{
