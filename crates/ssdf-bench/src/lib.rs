@@ -15,7 +15,9 @@ use nalgebra::Point3;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use ssdf_model::DistanceModel;
-use ssdf_plan::{path_length, plan_safe, rrt_connect, RrtSettings, RrtStatus, SafePlanSettings, SafePlanStatus};
+use ssdf_plan::{
+    path_length, plan_safe, rrt_connect, RiskAccounting, RrtSettings, RrtStatus, SafePlanSettings, SafePlanStatus,
+};
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
 use ssdf_scene::{CollisionWorld, Problem};
@@ -51,6 +53,13 @@ pub struct BenchSettings {
     /// The proposed planner's model-error margin (m), see `SafePlanSettings::model_margin_m`.
     #[serde(default)]
     pub model_margin_m: f64,
+    /// How the proposed planner adds up waypoint risks.
+    #[serde(default = "chain")]
+    pub risk_accounting: RiskAccounting,
+}
+
+fn chain() -> RiskAccounting {
+    RiskAccounting::Chain
 }
 
 impl Default for BenchSettings {
@@ -62,6 +71,7 @@ impl Default for BenchSettings {
             seed: 0,
             proposed: true,
             model_margin_m: 0.02,
+            risk_accounting: RiskAccounting::Chain,
         }
     }
 }
@@ -186,8 +196,12 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let mut poses = robot.new_poses();
             robot.fk_unchecked(&p.goal, &mut poses);
             let goal_pose = *poses.world_from_link(tip);
-            let settings =
-                SafePlanSettings { risk_budget: s.risk_budget, model_margin_m: s.model_margin_m, ..Default::default() };
+            let settings = SafePlanSettings {
+                risk_budget: s.risk_budget,
+                model_margin_m: s.model_margin_m,
+                risk_accounting: s.risk_accounting,
+                ..Default::default()
+            };
             let out = plan_safe(robot, model, &spheres, &p.noise_free, &cand, tip, &goal_pose, &settings);
             row.initial_risk = init;
             row.status = snake(&out.status);

@@ -58,6 +58,10 @@ pub struct BenchArgs {
     /// near contact; default 0.02, or 0 with `--model oracle`; 0 = the paper's formulation).
     #[arg(long)]
     model_margin: Option<f64>,
+    /// How the proposed planner adds up waypoint risks (chain: Hunter's bound, default; boole:
+    /// the paper's sum).
+    #[arg(long, value_enum, default_value_t = crate::plan_cmd::AccountingArg::Chain)]
+    risk_accounting: crate::plan_cmd::AccountingArg,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
     mbm_dir: PathBuf,
@@ -109,6 +113,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         } else {
             BenchSettings::default().model_margin_m
         }),
+        risk_accounting: a.risk_accounting.setting(),
         ..Default::default()
     };
     if !(settings.model_margin_m.is_finite() && settings.model_margin_m >= 0.0) {

@@ -11,7 +11,8 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_plan::{
-    path_length, plan_safe, rrt_connect, OracleDistance, RiskBound, RrtSettings, RrtStatus, SafePlanSettings,
+    path_length, plan_safe, rrt_connect, OracleDistance, RiskAccounting, RiskBound, RrtSettings, RrtStatus,
+    SafePlanSettings,
 };
 use ssdf_scene::CollisionWorld;
 
@@ -34,6 +35,26 @@ pub enum BoundArg {
     Exact,
     /// The paper's logistic bound.
     Logistic,
+}
+
+/// How waypoint risks add up to the path bound.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum AccountingArg {
+    /// Hunter's bound along the path: a sphere seen at consecutive waypoints and by several
+    /// links is counted once (default).
+    Chain,
+    /// The paper's Boole sum over waypoints, links and spheres.
+    Boole,
+}
+
+impl AccountingArg {
+    /// The planner's setting.
+    pub fn setting(self) -> RiskAccounting {
+        match self {
+            AccountingArg::Chain => RiskAccounting::Chain,
+            AccountingArg::Boole => RiskAccounting::Boole,
+        }
+    }
 }
 
 /// Arguments of `ssdf plan`.
@@ -65,6 +86,9 @@ pub struct PlanArgs {
     /// Per-pair risk bound of the proposed method.
     #[arg(long, value_enum, default_value_t = BoundArg::Exact)]
     risk_bound: BoundArg,
+    /// How the waypoints' risks add up to the path bound.
+    #[arg(long, value_enum, default_value_t = AccountingArg::Chain)]
+    risk_accounting: AccountingArg,
     /// Waypoint spacing of the densified candidate (rad).
     #[arg(long)]
     spacing: Option<f64>,
@@ -136,6 +160,7 @@ impl PlanArgs {
             inflation: 0.0,
             candidate_inflation: 0.0,
             risk_bound: BoundArg::Exact,
+            risk_accounting: AccountingArg::Chain,
             spacing: None,
             trust_region: None,
             risk_weight: None,
@@ -168,6 +193,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         trust_region: a.trust_region.unwrap_or(d.trust_region),
         risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
+        risk_accounting: a.risk_accounting.setting(),
         // The oracle's distances are exact: no model-error margin unless asked for.
         model_margin_m: a.model_margin.unwrap_or(if a.model.as_deref() == Some(Path::new("oracle")) {
             0.0

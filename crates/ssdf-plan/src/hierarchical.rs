@@ -2,7 +2,11 @@
 //! waypoints; for each waypoint a CCIK step (Prob. 2, solved by [`crate::ccik`]) moves the robot
 //! toward the next candidate waypoint's tip pose with all remaining risk available; the risk it
 //! uses is subtracted; after the candidate's end, steps continue toward the goal pose until the
-//! tip reaches it. The path risk bound is the sum of the waypoint bounds (Boole's inequality).
+//! tip reaches it. The path risk bound is the sum of the waypoint bounds: with
+//! [`RiskAccounting::Boole`] (the paper) each waypoint adds Σ_kr P(A_kr); with
+//! [`RiskAccounting::Chain`] (default) it adds only what its events add to Hunter's bound over
+//! the path ([`crate::chain`]): the same sphere seen at consecutive waypoints and by several
+//! links is counted once, not once per waypoint and link.
 //!
 //! Per step:
 //! * **Culling**, in two stages. (1) Exact robot geometry, observed centres: a (link, sphere)
@@ -16,20 +20,29 @@
 //!   distance). Either way the dropped pairs add Σ G(x) to the step's risk, so the bound stays
 //!   honest; Jacobians are computed only for spheres with a kept pair.
 //! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
-//!   waypoint's bound is the larger of the linearised bound from its step and the Boole sum of
-//!   the fresh evaluation.
+//!   waypoint's bound is, with Boole accounting, the larger of the linearised bound from its
+//!   step and the Boole sum of the fresh evaluation; with chain accounting, what the fresh
+//!   evaluation's events add to Hunter's bound (plus the culled tail mass in full). A waypoint
+//!   whose fresh bound would break the budget is dropped and its step retried from the same
+//!   waypoint with half the trust box (and half the risk allowance, down to a quarter), up to
+//!   4 times, before the planner reports infeasible.
+//! * **Goal clearance**: a deterministic row never asks for more clearance than the goal
+//!   configuration itself has (minus 1 mm): the bounding spheres are conservative, and a
+//!   grasp goal may sit closer to the table than `obstacle_margin_m`.
 //! * **Noise-free obstacles and self-collision** enter as linearised deterministic constraints
 //!   on the robot's shapes (bounding spheres) near them: d + ∇dᵀΔq ≥ margin.
 
 use std::time::Instant;
 
 use nalgebra::{DMatrix, Isometry3, Matrix6xX, Point3, Vector3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use ssdf_model::{DistanceEval, DistanceModel};
 use ssdf_robot::{JointKind, LinkPoses, RobotModel};
 use ssdf_scene::Obstacle;
 
 use crate::ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikStatus, RiskPair};
+use crate::chain::{ChainBound, ChainEvent};
 use crate::tail::RiskBound;
 
 /// Settings of the hierarchical planner.
@@ -57,6 +70,8 @@ pub struct SafePlanSettings {
     pub goal_risk_weight: f64,
     /// Per-pair risk bound.
     pub bound: RiskBound,
+    /// How the waypoints' risks add up to the path bound.
+    pub risk_accounting: RiskAccounting,
     /// Subtracted from every network distance μ before its tail is taken (m): a margin for the
     /// model's own error near contact, which the paper's bound assumes to be zero (0 = the
     /// paper's formulation). Default 2 cm, the shipped network's error near objects on planned
@@ -90,6 +105,7 @@ impl Default for SafePlanSettings {
             risk_weight: 1000.0,
             goal_risk_weight: 1.0,
             bound: RiskBound::Exact,
+            risk_accounting: RiskAccounting::Chain,
             model_margin_m: 0.02,
             cull_sigmas: 6.0,
             obstacle_margin_m: 0.01,
@@ -136,6 +152,21 @@ impl SafePlanSettings {
     }
 }
 
+/// How the per-waypoint risks add up to the path's bound.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RiskAccounting {
+    /// The paper's Boole sum over waypoints, links and spheres (Alg. 1 as written): each
+    /// waypoint's risk is the larger of its step's linearised Σ_kr G(x_kr) and that sum
+    /// re-evaluated at the waypoint.
+    Boole,
+    /// Hunter's bound over the path ([`crate::chain`]): each waypoint adds Σ_i [P(A_i) −
+    /// P(A_i ∩ A_parent(i))], re-evaluated at the waypoint; every CCIK step still constrains
+    /// its full Boole sum Σ_kr G(x_kr) ≤ the remaining budget, which is at least the increment,
+    /// so the path bound stays ≤ Δ.
+    Chain,
+}
+
 /// Planner status.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -155,7 +186,8 @@ pub struct SafePlanOutcome {
     pub status: SafePlanStatus,
     /// The safe path (waypoints, planning-group order), start first.
     pub path: Vec<Vec<f64>>,
-    /// Risk bound of each waypoint (same length as `path`).
+    /// Risk bound of each waypoint (same length as `path`): its Boole sum, or with chain
+    /// accounting its increment of the path's Hunter bound.
     pub waypoint_risk: Vec<f64>,
     /// Σ waypoint_risk.
     pub risk_bound: f64,
@@ -192,6 +224,8 @@ struct Step {
     pairs: Vec<RiskPair>,
     culled_mass: f64,
     fresh_risk: f64,
+    /// The kept pairs as chain events (same order as `pairs`; empty with Boole accounting).
+    events: Vec<ChainEvent>,
 }
 
 struct Planner<'a> {
@@ -239,23 +273,32 @@ impl Planner<'_> {
         let reach = self.reach(poses);
         let k = self.links.len();
         let bound = self.s.bound;
+        // Stage 1, spheres in parallel (a fixed order of summation: per-sphere sums, then in
+        // sphere order).
+        let screened: Vec<(f64, Vec<bool>)> = self
+            .spheres
+            .par_iter()
+            .map(|(c, r)| {
+                let p = Point3::from(*c);
+                let mut mask = vec![false; k];
+                let mut mass = 0.0;
+                for (j, &l) in self.links.iter().enumerate() {
+                    let d = self.robot.signed_distance(poses, l, &p);
+                    let x = (d - r - reach[j] - 0.05) / 0.03;
+                    if x >= self.s.cull_sigmas {
+                        mass += bound.value(x);
+                    } else {
+                        mask[j] = true;
+                    }
+                }
+                (mass, mask)
+            })
+            .collect();
         let mut culled_mass = 0.0;
         let mut keep: Vec<(usize, Vec<bool>)> = Vec::new();
-        for (si, (c, r)) in self.spheres.iter().enumerate() {
-            let p = Point3::from(*c);
-            let mut mask = vec![false; k];
-            let mut any = false;
-            for (j, &l) in self.links.iter().enumerate() {
-                let d = self.robot.signed_distance(poses, l, &p);
-                let x = (d - r - reach[j] - 0.05) / 0.03;
-                if x >= self.s.cull_sigmas {
-                    culled_mass += bound.value(x);
-                } else {
-                    mask[j] = true;
-                    any = true;
-                }
-            }
-            if any {
+        for (si, (mass, mask)) in screened.into_iter().enumerate() {
+            culled_mass += mass;
+            if mask.iter().any(|&m| m) {
                 keep.push((si, mask));
             }
         }
@@ -299,14 +342,96 @@ impl Planner<'_> {
             }
         }
         let fresh_risk = boole_sum(&pairs, bound, &vec![0.0; q.len()]) + culled_mass;
-        Step { pairs, culled_mass, fresh_risk }
+        let events =
+            if self.s.risk_accounting == RiskAccounting::Chain { self.events(q, &keep, &pairs) } else { Vec::new() };
+        Step { pairs, culled_mass, fresh_risk, events }
     }
 
-    /// Linearised noise-free obstacle rows aᵀΔq ≤ c for robot shapes near them.
-    fn obstacle_rows(&self, poses: &LinkPoses, reach_all: f64) -> Vec<(Vec<f64>, f64)> {
+    /// The kept pairs as chain events: margins from `pairs`, unit normals ∇ₓμ by central
+    /// differences of the network in the sphere centre (±`NORMAL_STEP_M`, one Jacobian-free
+    /// pass over 6 points per kept sphere).
+    fn events(&mut self, q: &[f64], keep: &[(usize, Vec<bool>)], pairs: &[RiskPair]) -> Vec<ChainEvent> {
+        let t0 = Instant::now();
+        let mut pts = Vec::with_capacity(keep.len() * 6);
+        for (si, _) in keep {
+            let c = self.spheres[*si].0;
+            for axis in 0..3 {
+                for sign in [1.0, -1.0] {
+                    let mut p = c;
+                    p[axis] += sign * NORMAL_STEP_M;
+                    pts.push(p);
+                }
+            }
+        }
+        let mut e = DistanceEval::default();
+        if !pts.is_empty() {
+            self.model.eval_points_no_jacobian(q, &pts, &mut e).expect("model evaluation on validated inputs");
+        }
+        self.model_time += t0.elapsed().as_secs_f64();
+        let mut events = Vec::with_capacity(pairs.len());
+        let mut it = pairs.iter();
+        for (row, (si, mask)) in keep.iter().enumerate() {
+            for (j, &m) in mask.iter().enumerate() {
+                if !m {
+                    continue;
+                }
+                let pair = it.next().expect("one pair per kept mask entry");
+                let g: [f64; 3] = std::array::from_fn(|axis| {
+                    (e.mean(row * 6 + 2 * axis, j) - e.mean(row * 6 + 2 * axis + 1, j)) / (2.0 * NORMAL_STEP_M)
+                });
+                let norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+                let x = pair.margin_m / pair.sigma_m;
+                events.push(ChainEvent {
+                    sphere: *si,
+                    link: j,
+                    x,
+                    p: self.s.bound.value(x),
+                    normal: (norm > 0.1 && norm.is_finite()).then(|| [g[0] / norm, g[1] / norm, g[2] / norm]),
+                });
+            }
+        }
+        events
+    }
+
+    /// The clearances the deterministic rows see, in their order: (shape, noise-free obstacle)
+    /// and (self-collision shape pair), bounding spheres.
+    fn clearances(&self, poses: &LinkPoses) -> (Vec<f64>, Vec<f64>) {
+        let mut obstacle = Vec::new();
+        for (l, link) in self.robot.links().iter().enumerate() {
+            let w = poses.world_from_link(l);
+            for shape in &link.shapes {
+                let (c, r) = shape.bounding_sphere_in_link();
+                let c = w * c;
+                obstacle.extend(self.noise_free.iter().map(|o| o.signed_distance(&c) - r));
+            }
+        }
+        let mut own = Vec::new();
+        for &(la, lb) in self.robot.self_collision_pairs() {
+            let (wa, wb) = (poses.world_from_link(la), poses.world_from_link(lb));
+            for sa in &self.robot.links()[la].shapes {
+                let (ca, ra) = sa.bounding_sphere_in_link();
+                for sb in &self.robot.links()[lb].shapes {
+                    let (cb, rb) = sb.bounding_sphere_in_link();
+                    own.push((wa * ca - wb * cb).norm() - ra - rb);
+                }
+            }
+        }
+        (obstacle, own)
+    }
+
+    /// Linearised noise-free obstacle rows aᵀΔq ≤ c for robot shapes near them. Each row keeps
+    /// `obstacle_margin_m`, or less where the goal configuration itself is closer (`goal`:
+    /// its [`Self::clearances`]): bounding spheres are conservative, and a grasp goal may sit
+    /// closer to the table than the margin.
+    fn obstacle_rows(&self, poses: &LinkPoses, reach_all: f64, goal: &(Vec<f64>, Vec<f64>)) -> Vec<(Vec<f64>, f64)> {
         let n = self.robot.dof();
         let mut rows = Vec::new();
         let mut jac = Matrix6xX::zeros(n);
+        let margin = |d_goal: Option<&f64>| {
+            let m = self.s.obstacle_margin_m;
+            d_goal.map_or(m, |&dg| m.min(dg - GOAL_CLEARANCE_SLACK_M))
+        };
+        let mut idx = 0usize;
         for (l, link) in self.robot.links().iter().enumerate() {
             let w = poses.world_from_link(l);
             for shape in &link.shapes {
@@ -314,6 +439,8 @@ impl Planner<'_> {
                 let c = w * c;
                 for o in self.noise_free {
                     let d = o.signed_distance(&c) - r;
+                    let m = margin(goal.0.get(idx));
+                    idx += 1;
                     if d > ROW_DISTANCE_M + reach_all {
                         continue;
                     }
@@ -328,13 +455,14 @@ impl Planner<'_> {
                     if a.iter().all(|v| v.abs() < 1e-12) {
                         continue; // a shape that no group joint moves
                     }
-                    rows.push((a, d - self.s.obstacle_margin_m));
+                    rows.push((a, (d - m).max(0.0)));
                 }
             }
         }
         // Self-collision: the robot's self-collision link pairs, shape by shape (bounding
         // spheres), d + ∇dᵀΔq ≥ margin with ∇d = nᵀ(J_a − J_b), n the unit vector b → a.
         let mut jac_b = Matrix6xX::zeros(n);
+        let mut idx = 0usize;
         for &(la, lb) in self.robot.self_collision_pairs() {
             let (wa, wb) = (poses.world_from_link(la), poses.world_from_link(lb));
             for sa in &self.robot.links()[la].shapes {
@@ -345,6 +473,8 @@ impl Planner<'_> {
                     let cb = wb * cb;
                     let dist = (ca - cb).norm();
                     let d = dist - ra - rb;
+                    let m = margin(goal.1.get(idx));
+                    idx += 1;
                     // Far pairs cannot meet within one step; overlapping bounding spheres of a
                     // valid state are an artefact of the approximation (meshes), not a contact.
                     if d > ROW_DISTANCE_M + reach_all || d < 0.0 || dist < 1e-9 {
@@ -358,13 +488,23 @@ impl Planner<'_> {
                     if a.iter().all(|v| v.abs() < 1e-12) {
                         continue;
                     }
-                    rows.push((a, (d - self.s.obstacle_margin_m).max(0.0)));
+                    rows.push((a, (d - m).max(0.0)));
                 }
             }
         }
         rows
     }
 }
+
+/// Retries of a step whose new waypoint breaks the budget (each halves its trust box, and its
+/// risk allowance down to a quarter).
+const MAX_RETRIES: usize = 4;
+
+/// Central-difference step of the normals ∇ₓμ (m).
+const NORMAL_STEP_M: f64 = 0.005;
+
+/// A deterministic row's margin never exceeds the goal configuration's clearance minus this (m).
+const GOAL_CLEARANCE_SLACK_M: f64 = 1e-3;
 
 /// Deterministic rows are added for shapes closer than this plus the step's reach (m).
 const ROW_DISTANCE_M: f64 = 0.03;
@@ -381,6 +521,39 @@ fn bounding(robot: &RobotModel, link: usize) -> (Point3<f64>, f64) {
         .map(|s| (s.bounding_sphere_in_link().0 - c).norm() + s.bounding_sphere_in_link().1)
         .fold(0.0, f64::max);
     (c, r)
+}
+
+/// The path's risk ledger: settles each waypoint's bound on its fresh evaluation.
+struct Ledger {
+    chain: ChainBound,
+    mode: RiskAccounting,
+    budget: f64,
+}
+
+impl Ledger {
+    /// Replaces the last waypoint's provisional risk (its step's linearised bound) by its bound
+    /// on a fresh evaluation; false (nothing changed) when that would break the budget.
+    fn settle(&mut self, ev: &Step, waypoint_risk: &mut [f64], spent: &mut f64) -> bool {
+        let last = waypoint_risk.len() - 1;
+        let (fresh, pending) = match self.mode {
+            // Alg. 1 as written: the larger of the linearised and the fresh Boole sum.
+            RiskAccounting::Boole => (ev.fresh_risk.max(waypoint_risk[last]), None),
+            RiskAccounting::Chain => {
+                let (inc, pending) = self.chain.propose(&ev.events);
+                (inc + ev.culled_mass, Some(pending))
+            }
+        };
+        let new_spent = *spent - waypoint_risk[last] + fresh;
+        if last > 0 && new_spent > self.budget {
+            return false;
+        }
+        if let Some(pending) = pending {
+            self.chain.accept(pending);
+        }
+        *spent = new_spent;
+        waypoint_risk[last] = fresh;
+        true
+    }
 }
 
 /// Runs Alg. 1. `spheres` are the sensed spheres (observed centre, radius); `tip` the IK link;
@@ -417,6 +590,7 @@ pub fn plan_safe(
     let mut path = vec![q.clone()];
     let mut waypoint_risk = vec![0.0];
     let mut spent = 0.0;
+    let mut ledger = Ledger { chain: ChainBound::new(), mode: settings.risk_accounting, budget: settings.risk_budget };
     let mut ccik_times = Vec::new();
     let mut pairs_total = 0usize;
     let d_diag = [
@@ -431,29 +605,30 @@ pub fn plan_safe(
     let mut failed_step = None;
     let total_steps = way.len() - 1 + settings.max_goal_steps;
     let mut err = [0.0; 6];
-    for step in 0..total_steps {
-        robot.fk_unchecked(&q, &mut poses);
-        let ev = planner.evaluate(&q, &poses);
-        pairs_total += ev.pairs.len();
-        // The current waypoint's own risk under a fresh evaluation (Boole sum at Δq = 0).
-        let last = waypoint_risk.len() - 1;
-        if ev.fresh_risk > waypoint_risk[last] {
-            if last > 0 && spent + ev.fresh_risk - waypoint_risk[last] > settings.risk_budget {
-                // The new waypoint's fresh bound breaks the budget: drop it and stop, so the
-                // returned (partial) path keeps its bound within Δ.
-                path.pop();
-                waypoint_risk.pop();
-                q = path[path.len() - 1].clone();
-                status = SafePlanStatus::Infeasible;
-                failed_step = Some(step);
-                break;
-            }
-            spent += ev.fresh_risk - waypoint_risk[last];
-            waypoint_risk[last] = ev.fresh_risk;
+    // The goal configuration's clearances (the candidate ends there).
+    robot.fk_unchecked(&way[way.len() - 1], &mut target_poses);
+    let goal_clearance = planner.clearances(&target_poses);
+    // The start's own risk.
+    robot.fk_unchecked(&q, &mut poses);
+    let mut cur = planner.evaluate(&q, &poses);
+    pairs_total += cur.pairs.len();
+    ledger.settle(&cur, &mut waypoint_risk, &mut spent);
+    // Backtracking: a step whose new waypoint's fresh bound breaks the budget is retried from
+    // the same waypoint with its risk allowance halved, up to MAX_RETRIES times.
+    let mut shrink = 1.0;
+    let mut retries = 0usize;
+    let mut iterations = 0usize;
+    loop {
+        let i = path.len() - 1; // the current waypoint's index
+        if i >= total_steps || iterations >= total_steps + 4 * MAX_RETRIES {
+            break;
         }
+        iterations += 1;
+        robot.fk_unchecked(&q, &mut poses);
         // Target: the next candidate waypoint's tip pose, then the goal pose.
-        let target = if step + 1 < way.len() {
-            robot.fk_unchecked(&way[step + 1], &mut target_poses);
+        let following = i + 1 < way.len();
+        let target = if following {
+            robot.fk_unchecked(&way[i + 1], &mut target_poses);
             *target_poses.world_from_link(tip)
         } else {
             *goal_pose
@@ -461,7 +636,7 @@ pub fn plan_safe(
         err = pose_error(poses.world_from_link(tip), goal_pose);
         let pos_err = (err[0] * err[0] + err[1] * err[1] + err[2] * err[2]).sqrt();
         let rot_err = (err[3] * err[3] + err[4] * err[4] + err[5] * err[5]).sqrt();
-        if step + 1 >= way.len()
+        if !following
             && pos_err <= settings.goal_position_tolerance_m
             && rot_err <= settings.goal_orientation_tolerance_rad
         {
@@ -471,7 +646,7 @@ pub fn plan_safe(
         let remaining = settings.risk_budget - spent;
         if remaining <= 0.0 {
             status = SafePlanStatus::Infeasible;
-            failed_step = Some(step);
+            failed_step = Some(i);
             break;
         }
         let b = pose_error(poses.world_from_link(tip), &target);
@@ -481,30 +656,40 @@ pub fn plan_safe(
         let (p_quad, p_lin) = CcikProblem::tracking(&vec![settings.joint_weight; n], &d_diag, &j, &b);
         let mut lower = vec![0.0; n];
         let mut upper = vec![0.0; n];
-        for i in 0..n {
-            let tr = settings.trust_region;
-            if limited[i] {
-                lower[i] = (-tr).max(bounds[i].0 - q[i]).min(-1e-9);
-                upper[i] = tr.min(bounds[i].1 - q[i]).max(1e-9);
+        // A retried step also shrinks its trust box: its linearisation was too coarse.
+        let tr = settings.trust_region * shrink;
+        for k in 0..n {
+            if limited[k] {
+                lower[k] = (-tr).max(bounds[k].0 - q[k]).min(-1e-9);
+                upper[k] = tr.min(bounds[k].1 - q[k]).max(1e-9);
             } else {
-                lower[i] = -tr;
-                upper[i] = tr;
+                lower[k] = -tr;
+                upper[k] = tr;
             }
         }
         // Rows only for shapes closer than ROW_DISTANCE_M + tr/2: a heuristic reach for one step
         // (linearised rows are approximate anyway); no final path in the 50-problem benchmark
         // touched the table or itself (MC risk < 1 on all of them).
-        let reach_all = settings.trust_region * 0.5;
-        let rows = planner.obstacle_rows(&poses, reach_all);
+        let reach_all = tr * 0.5;
+        let rows = planner.obstacle_rows(&poses, reach_all, &goal_clearance);
+        // The step's allowance for its linearised Boole sum. Boole accounting: the remaining
+        // budget. Chain accounting: the next waypoint pays only what its events add to the
+        // chain, so its Boole sum may exceed the remaining budget by about the current
+        // waypoint's own (already paid) sum; the fresh settlement below enforces the budget.
+        let carry = match settings.risk_accounting {
+            RiskAccounting::Boole => 0.0,
+            RiskAccounting::Chain => cur.fresh_risk - cur.culled_mass,
+        };
+        let budget = ((remaining + carry) * shrink.max(0.25) - cur.culled_mass).max(0.0);
         let prob = CcikProblem {
             p_quad,
             p_lin,
-            h: if step + 1 < way.len() { settings.risk_weight } else { settings.goal_risk_weight },
-            pairs: ev.pairs,
+            h: if following { settings.risk_weight } else { settings.goal_risk_weight },
+            pairs: cur.pairs.clone(),
             lower,
             upper,
             rows,
-            budget: (remaining - ev.culled_mass).max(0.0),
+            budget,
             bound: settings.bound,
         };
         let t0 = Instant::now();
@@ -512,16 +697,36 @@ pub fn plan_safe(
         ccik_times.push(t0.elapsed().as_secs_f64());
         if sol.status == CcikStatus::Infeasible {
             status = SafePlanStatus::Infeasible;
-            failed_step = Some(step);
+            failed_step = Some(i);
             break;
         }
-        for (qi, d) in q.iter_mut().zip(&sol.dq) {
-            *qi += d;
+        let q_new: Vec<f64> = q.iter().zip(&sol.dq).map(|(a, d)| a + d).collect();
+        robot.fk_unchecked(&q_new, &mut poses);
+        let ev = planner.evaluate(&q_new, &poses);
+        pairs_total += ev.pairs.len();
+        // Provisional: the step's linearised bound; settled on the fresh evaluation.
+        waypoint_risk.push(sol.risk + cur.culled_mass);
+        spent += sol.risk + cur.culled_mass;
+        let before = spent - waypoint_risk[waypoint_risk.len() - 1];
+        if ledger.settle(&ev, &mut waypoint_risk, &mut spent) {
+            q = q_new;
+            path.push(q.clone());
+            cur = ev;
+            shrink = 1.0;
+            retries = 0;
+        } else {
+            // The new waypoint's fresh bound breaks the budget: drop it, so the path keeps
+            // its bound within Δ, and retry with a smaller allowance.
+            waypoint_risk.pop();
+            spent = before;
+            if retries >= MAX_RETRIES {
+                status = SafePlanStatus::Infeasible;
+                failed_step = Some(i);
+                break;
+            }
+            retries += 1;
+            shrink *= 0.5;
         }
-        let risk = sol.risk + ev.culled_mass;
-        spent += risk;
-        path.push(q.clone());
-        waypoint_risk.push(risk);
     }
     robot.fk_unchecked(&q, &mut poses);
     err = if path.is_empty() { err } else { pose_error(poses.world_from_link(tip), goal_pose) };

@@ -4,6 +4,7 @@
 //! ([`ccik`]), with the per-pair risk functions in [`tail`].
 
 pub mod ccik;
+pub mod chain;
 pub mod error;
 pub mod hierarchical;
 pub mod oracle;
@@ -11,8 +12,9 @@ pub mod rrt_connect;
 pub mod tail;
 
 pub use ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskPair};
+pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;
-pub use hierarchical::{densify, plan_safe, SafePlanOutcome, SafePlanSettings, SafePlanStatus};
+pub use hierarchical::{densify, plan_safe, RiskAccounting, SafePlanOutcome, SafePlanSettings, SafePlanStatus};
 pub use oracle::OracleDistance;
 pub use rrt_connect::{path_length, rrt_connect, simplify, RrtOutcome, RrtSettings, RrtStatus};
 pub use tail::{erfc, normal_tail, RiskBound};

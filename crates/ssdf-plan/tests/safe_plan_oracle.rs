@@ -54,3 +54,51 @@ fn oracle_plan_reaches_goal_within_budget() {
         out.ccik_time_s
     );
 }
+
+/// The chain (Hunter) accounting on a full generated problem, exact geometry: the path's
+/// bound must cover its Monte-Carlo risk (an independent estimate, segments included) and
+/// be well below the sum over waypoints of each state's own collision probability (what any
+/// per-waypoint sum, the paper's Boole accounting included, must at least charge).
+#[test]
+fn chain_bound_covers_monte_carlo_and_beats_per_waypoint_sums() {
+    let robot = RobotModel::fetch();
+    let GenerateOutcome::Generated(p, _) = generate(&robot, 3, &GeneratorSettings::default()) else { panic!() };
+    let spheres = p.sphere_list();
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let settings = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
+    let cand = rrt_connect(&robot, &world, &p.start, &p.goal, &settings, &mut rng);
+    assert_eq!(cand.status, RrtStatus::Solved);
+    let sigma = p.sensing.sigma_m();
+    let oracle = OracleDistance::new(robot.clone(), sigma);
+    let tip = robot.tip_link().unwrap();
+    let mut poses = robot.new_poses();
+    robot.fk(&p.goal, &mut poses).unwrap();
+    let goal_pose = *poses.world_from_link(tip);
+    let s = SafePlanSettings { model_margin_m: 0.0, ..Default::default() };
+    assert_eq!(s.risk_accounting, ssdf_plan::RiskAccounting::Chain);
+    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand.path, tip, &goal_pose, &s);
+    assert!(out.risk_bound <= s.risk_budget + 1e-12);
+    assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);
+    let mc = mc_risk(
+        &robot,
+        &p.noise_free,
+        &spheres,
+        sigma,
+        &out.path,
+        &RiskSettings { samples: 8000, ..Default::default() },
+    );
+    let per_state: f64 = out.path.iter().map(|q| ssdf_scene::state_risk_estimate(&robot, q, &spheres, sigma)).sum();
+    eprintln!(
+        "chain: {:?}, {} waypoints, bound {:.4}, MC {:.4} {:?}, Σ state risks {:.4}",
+        out.status,
+        out.path.len(),
+        out.risk_bound,
+        mc.risk,
+        mc.ci95,
+        per_state
+    );
+    assert!(mc.risk > 1e-3, "the problem should carry real risk");
+    assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the chain bound {}", mc, out.risk_bound);
+    assert!(out.risk_bound < 0.7 * per_state, "chain bound {} vs per-waypoint sum {per_state}", out.risk_bound);
+}
