@@ -138,8 +138,12 @@ fn chi3_tail(k: f64) -> f64 {
 struct Near {
     centre: Point3<f64>,
     radius: f64,
-    /// Indices into SweptPath::spheres (or states) that this sphere can reach.
+    /// Indices into SweptPath::spheres (or states) that this sphere can reach, nearest first.
     candidates: Vec<u32>,
+    /// Clearance of the observed sphere from the swept path (m): a draw displaced by less
+    /// cannot touch it (triangle inequality / 1-Lipschitz distance), so it is rejected
+    /// without looking at the candidates.
+    clearance_m: f64,
 }
 
 fn near_spheres(
@@ -150,37 +154,50 @@ fn near_spheres(
     cull: f64,
 ) -> (Vec<Near>, f64) {
     let reach_extra = cull * sigma;
-    let mut culled = 0.0;
-    let mut out = Vec::new();
-    let mut poses = robot.new_poses();
-    for (c, r) in spheres {
-        let c = Point3::from(*c);
-        let mut cand = Vec::new();
-        if swept.spheres_only {
-            for (i, (p, rr)) in swept.spheres.iter().enumerate() {
-                if (c - p).norm() <= r + rr + reach_extra {
-                    cand.push(i as u32);
+    // Spheres in parallel; results kept in sphere order.
+    let found: Vec<Option<Near>> = spheres
+        .par_iter()
+        .map_init(
+            || robot.new_poses(),
+            |poses, (c, r)| {
+                let c = Point3::from(*c);
+                // (candidate, clearance of the observed sphere from it)
+                let mut cand: Vec<(u32, f64)> = Vec::new();
+                if swept.spheres_only {
+                    for (i, (p, rr)) in swept.spheres.iter().enumerate() {
+                        let gap = (c - p).norm() - r - rr;
+                        if gap <= reach_extra {
+                            cand.push((i as u32, gap));
+                        }
+                    }
+                } else {
+                    for (i, q) in swept.states.iter().enumerate() {
+                        robot.fk_unchecked(q, poses);
+                        let min_d = (0..robot.links().len())
+                            .filter(|&l| !robot.links()[l].shapes.is_empty())
+                            .map(|l| robot.signed_distance(poses, l, &c))
+                            .fold(f64::INFINITY, f64::min);
+                        if min_d - r <= reach_extra {
+                            cand.push((i as u32, min_d - r));
+                        }
+                    }
                 }
-            }
-        } else {
-            for (i, q) in swept.states.iter().enumerate() {
-                robot.fk_unchecked(q, &mut poses);
-                let min_d = (0..robot.links().len())
-                    .filter(|&l| !robot.links()[l].shapes.is_empty())
-                    .map(|l| robot.signed_distance(&poses, l, &c))
-                    .fold(f64::INFINITY, f64::min);
-                if min_d <= r + reach_extra {
-                    cand.push(i as u32);
+                if cand.is_empty() {
+                    return None;
                 }
-            }
-        }
-        if cand.is_empty() {
-            culled += chi3_tail(cull);
-        } else {
-            out.push(Near { centre: c, radius: *r, candidates: cand });
-        }
-    }
-    (out, culled)
+                cand.sort_by(|a, b| a.1.total_cmp(&b.1));
+                let clearance_m = cand[0].1;
+                Some(Near {
+                    centre: c,
+                    radius: *r,
+                    candidates: cand.into_iter().map(|(i, _)| i).collect(),
+                    clearance_m,
+                })
+            },
+        )
+        .collect();
+    let culled = found.iter().filter(|n| n.is_none()).count() as f64 * chi3_tail(cull);
+    (found.into_iter().flatten().collect(), culled)
 }
 
 fn hits(
@@ -190,6 +207,9 @@ fn hits(
     centre: &Point3<f64>,
     poses: &mut ssdf_robot::LinkPoses,
 ) -> bool {
+    if (centre - near.centre).norm() < near.clearance_m {
+        return false;
+    }
     if swept.spheres_only {
         near.candidates.iter().any(|&i| {
             let (p, rr) = &swept.spheres[i as usize];
