@@ -54,12 +54,12 @@ pub struct BenchSettings {
     #[serde(default)]
     pub model_margin_m: f64,
     /// How the proposed planner adds up waypoint risks.
-    #[serde(default = "chain")]
+    #[serde(default = "boole")]
     pub risk_accounting: RiskAccounting,
 }
 
-fn chain() -> RiskAccounting {
-    RiskAccounting::Chain
+fn boole() -> RiskAccounting {
+    RiskAccounting::Boole
 }
 
 impl Default for BenchSettings {
@@ -71,7 +71,7 @@ impl Default for BenchSettings {
             seed: 0,
             proposed: true,
             model_margin_m: 0.02,
-            risk_accounting: RiskAccounting::Chain,
+            risk_accounting: RiskAccounting::Boole,
         }
     }
 }

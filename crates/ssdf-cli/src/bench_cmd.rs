@@ -58,9 +58,9 @@ pub struct BenchArgs {
     /// near contact; default 0.02, or 0 with `--model oracle`; 0 = the paper's formulation).
     #[arg(long)]
     model_margin: Option<f64>,
-    /// How the proposed planner adds up waypoint risks (chain: Hunter's bound, default; boole:
-    /// the paper's sum).
-    #[arg(long, value_enum, default_value_t = crate::plan_cmd::AccountingArg::Chain)]
+    /// How the proposed planner adds up waypoint risks (auto: chain with `--model oracle`,
+    /// boole with a network; chain: Hunter's bound; boole: the paper's sum).
+    #[arg(long, value_enum, default_value_t = crate::plan_cmd::AccountingArg::Auto)]
     risk_accounting: crate::plan_cmd::AccountingArg,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
@@ -113,7 +113,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         } else {
             BenchSettings::default().model_margin_m
         }),
-        risk_accounting: a.risk_accounting.setting(),
+        risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(std::path::Path::new("oracle"))),
         ..Default::default()
     };
     if !(settings.model_margin_m.is_finite() && settings.model_margin_m >= 0.0) {
@@ -164,12 +164,15 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     let header = format!(
-        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; {:.0} s in all on this machine.",
+        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting; {:.0} s in all on this machine.",
         a.set,
         a.count,
         a.risk,
         a.samples,
         a.seed,
+        a.model.as_deref().map_or("models/fetch (shipped)".to_string(), |m| m.display().to_string()),
+        settings.model_margin_m,
+        settings.risk_accounting,
         t0.elapsed().as_secs_f64()
     );
     write_outputs(&a.out, &rows, &header)?;

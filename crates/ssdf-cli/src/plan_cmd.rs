@@ -40,19 +40,24 @@ pub enum BoundArg {
 /// How waypoint risks add up to the path bound.
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum AccountingArg {
+    /// `chain` with `--model oracle`, `boole` with a network (measured on the paper set,
+    /// docs/RESULTS.md: the chain's tighter bound solves 19 of 50 with exact distances, but
+    /// with the shipped network it lets the path into regions where the network errs).
+    Auto,
     /// Hunter's bound along the path: a sphere seen at consecutive waypoints and by several
-    /// links is counted once (default).
+    /// links is counted once.
     Chain,
     /// The paper's Boole sum over waypoints, links and spheres.
     Boole,
 }
 
 impl AccountingArg {
-    /// The planner's setting.
-    pub fn setting(self) -> RiskAccounting {
+    /// The planner's setting; `oracle`: whether the distance model is the exact geometry.
+    pub fn setting(self, oracle: bool) -> RiskAccounting {
         match self {
+            AccountingArg::Auto if oracle => RiskAccounting::Chain,
+            AccountingArg::Auto | AccountingArg::Boole => RiskAccounting::Boole,
             AccountingArg::Chain => RiskAccounting::Chain,
-            AccountingArg::Boole => RiskAccounting::Boole,
         }
     }
 }
@@ -87,7 +92,7 @@ pub struct PlanArgs {
     #[arg(long, value_enum, default_value_t = BoundArg::Exact)]
     risk_bound: BoundArg,
     /// How the waypoints' risks add up to the path bound.
-    #[arg(long, value_enum, default_value_t = AccountingArg::Chain)]
+    #[arg(long, value_enum, default_value_t = AccountingArg::Auto)]
     risk_accounting: AccountingArg,
     /// Waypoint spacing of the densified candidate (rad).
     #[arg(long)]
@@ -160,7 +165,7 @@ impl PlanArgs {
             inflation: 0.0,
             candidate_inflation: 0.0,
             risk_bound: BoundArg::Exact,
-            risk_accounting: AccountingArg::Chain,
+            risk_accounting: AccountingArg::Auto,
             spacing: None,
             trust_region: None,
             risk_weight: None,
@@ -193,7 +198,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         trust_region: a.trust_region.unwrap_or(d.trust_region),
         risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
-        risk_accounting: a.risk_accounting.setting(),
+        risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(Path::new("oracle"))),
         // The oracle's distances are exact: no model-error margin unless asked for.
         model_margin_m: a.model_margin.unwrap_or(if a.model.as_deref() == Some(Path::new("oracle")) {
             0.0

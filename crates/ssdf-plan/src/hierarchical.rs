@@ -3,8 +3,8 @@
 //! toward the next candidate waypoint's tip pose with all remaining risk available; the risk it
 //! uses is subtracted; after the candidate's end, steps continue toward the goal pose until the
 //! tip reaches it. The path risk bound is the sum of the waypoint bounds: with
-//! [`RiskAccounting::Boole`] (the paper) each waypoint adds Σ_kr P(A_kr); with
-//! [`RiskAccounting::Chain`] (default) it adds only what its events add to Hunter's bound over
+//! [`RiskAccounting::Boole`] (the paper, default) each waypoint adds Σ_kr P(A_kr); with
+//! [`RiskAccounting::Chain`] it adds only what its events add to Hunter's bound over
 //! the path ([`crate::chain`]): the same sphere seen at consecutive waypoints and by several
 //! links is counted once, not once per waypoint and link.
 //!
@@ -70,7 +70,9 @@ pub struct SafePlanSettings {
     pub goal_risk_weight: f64,
     /// Per-pair risk bound.
     pub bound: RiskBound,
-    /// How the waypoints' risks add up to the path bound.
+    /// How the waypoints' risks add up to the path bound. Default: the paper's Boole sum;
+    /// [`RiskAccounting::Chain`] is tighter (1.6× the Monte-Carlo risk instead of 5–8× with
+    /// exact distances) but only as safe as the distance model near contact.
     pub risk_accounting: RiskAccounting,
     /// Subtracted from every network distance μ before its tail is taken (m): a margin for the
     /// model's own error near contact, which the paper's bound assumes to be zero (0 = the
@@ -105,7 +107,7 @@ impl Default for SafePlanSettings {
             risk_weight: 1000.0,
             goal_risk_weight: 1.0,
             bound: RiskBound::Exact,
-            risk_accounting: RiskAccounting::Chain,
+            risk_accounting: RiskAccounting::Boole,
             model_margin_m: 0.02,
             cull_sigmas: 6.0,
             obstacle_margin_m: 0.01,

@@ -75,8 +75,11 @@ fn chain_bound_covers_monte_carlo_and_beats_per_waypoint_sums() {
     let mut poses = robot.new_poses();
     robot.fk(&p.goal, &mut poses).unwrap();
     let goal_pose = *poses.world_from_link(tip);
-    let s = SafePlanSettings { model_margin_m: 0.0, ..Default::default() };
-    assert_eq!(s.risk_accounting, ssdf_plan::RiskAccounting::Chain);
+    let s = SafePlanSettings {
+        model_margin_m: 0.0,
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        ..Default::default()
+    };
     let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand.path, tip, &goal_pose, &s);
     assert!(out.risk_bound <= s.risk_budget + 1e-12);
     assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);

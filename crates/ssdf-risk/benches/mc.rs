@@ -1,7 +1,7 @@
 //! Criterion benchmark of the Monte-Carlo risk (issue #6: a 200-waypoint path with 20,000
 //! samples in ≤ 1 s): the whole-scene estimator against the independent per-sphere estimator
 //! (the baseline, same path, same run), on generated problem 0 with an RRT-Connect path
-//! (seed 0) resampled to 200 waypoints. Seeds are fixed and printed.
+//! (seed 0), forth and back, resampled to 200 waypoints 0.15 rad apart. Seeds are fixed and printed.
 //!
 //! Run: `cargo bench -p ssdf-risk --bench mc`
 #![allow(missing_docs)]
@@ -23,20 +23,28 @@ fn bench(c: &mut Criterion) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let rrt = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
     assert_eq!(rrt.status, RrtStatus::Solved);
-    // 200 waypoints evenly spaced along the path's joint-space length.
+    // 200 waypoints 0.15 rad apart (the planner's spacing, ~30 rad in all): the RRT path
+    // forth and back as often as needed, resampled along its joint-space length.
+    let mut long = rrt.path.clone();
+    let len = |p: &[Vec<f64>]| -> f64 {
+        p.windows(2).map(|w| w[0].iter().zip(&w[1]).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt()).sum()
+    };
+    while len(&long) < 199.0 * 0.15 {
+        let back: Vec<Vec<f64>> = long.iter().rev().skip(1).cloned().collect();
+        long.extend(back);
+    }
     let cum: Vec<f64> = std::iter::once(0.0)
-        .chain(rrt.path.windows(2).scan(0.0, |acc, w| {
+        .chain(long.windows(2).scan(0.0, |acc, w| {
             *acc += w[0].iter().zip(&w[1]).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
             Some(*acc)
         }))
         .collect();
-    let total = cum[cum.len() - 1];
     let path: Vec<Vec<f64>> = (0..200)
         .map(|i| {
-            let s = total * i as f64 / 199.0;
+            let s = 0.15 * i as f64;
             let k = cum.partition_point(|&c| c <= s).clamp(1, cum.len() - 1);
             let t = if cum[k] > cum[k - 1] { ((s - cum[k - 1]) / (cum[k] - cum[k - 1])).clamp(0.0, 1.0) } else { 0.0 };
-            rrt.path[k - 1].iter().zip(&rrt.path[k]).map(|(a, b)| a + t * (b - a)).collect()
+            long[k - 1].iter().zip(&long[k]).map(|(a, b)| a + t * (b - a)).collect()
         })
         .collect();
     let sigma = p.sensing.sigma_m();
