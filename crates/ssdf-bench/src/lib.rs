@@ -16,7 +16,8 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use ssdf_model::DistanceModel;
 use ssdf_plan::{
-    path_length, plan_safe, rrt_connect, RiskAccounting, RrtSettings, RrtStatus, SafePlanSettings, SafePlanStatus,
+    path_length, plan_safe_candidates, rrt_connect, RiskAccounting, RrtSettings, RrtStatus, SafePlanSettings,
+    SafePlanStatus,
 };
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
@@ -56,6 +57,14 @@ pub struct BenchSettings {
     /// How the proposed planner adds up waypoint risks.
     #[serde(default = "boole")]
     pub risk_accounting: RiskAccounting,
+    /// Alg. 1 attempts per problem: the 0 % candidate, then fresh RRT-Connect candidates with
+    /// seeds seed + 1, … until one is solved (1 = the paper's single candidate).
+    #[serde(default = "one")]
+    pub candidates: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 fn boole() -> RiskAccounting {
@@ -72,6 +81,7 @@ impl Default for BenchSettings {
             proposed: true,
             model_margin_m: 0.02,
             risk_accounting: RiskAccounting::Boole,
+            candidates: 1,
         }
     }
 }
@@ -202,14 +212,34 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
                 risk_accounting: s.risk_accounting,
                 ..Default::default()
             };
-            let out = plan_safe(robot, model, &spheres, &p.noise_free, &cand, tip, &goal_pose, &settings);
-            row.initial_risk = init;
+            let world0 = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+            let multi = plan_safe_candidates(
+                robot,
+                model,
+                &spheres,
+                &p.noise_free,
+                &world0,
+                &cand,
+                s.seed,
+                s.candidates,
+                tip,
+                &goal_pose,
+                &settings,
+                &RrtSettings::default(),
+            );
+            let out = multi.outcome;
+            row.initial_risk = if multi.seed == s.seed {
+                init
+            } else {
+                mc_risk(robot, &p.noise_free, &spheres, sigma, &multi.candidate, &mc).risk
+            };
+            row.time_candidate_s = t_cand + multi.extra_candidate_time_s;
             row.status = snake(&out.status);
             row.success = out.status == SafePlanStatus::Solved;
             row.risk_bound = out.risk_bound;
             row.goal_error_m = out.final_position_error_m;
-            row.time_safe_s = out.total_time_s;
-            row.time_total_s = t_cand + out.total_time_s;
+            row.time_safe_s = multi.safe_time_s;
+            row.time_total_s = row.time_candidate_s + multi.safe_time_s;
             if out.path.len() >= 2 {
                 let est = mc_risk(robot, &p.noise_free, &spheres, sigma, &out.path, &mc);
                 row.mc_risk = est.risk;

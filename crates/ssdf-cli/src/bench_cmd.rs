@@ -62,6 +62,10 @@ pub struct BenchArgs {
     /// boole with a network; chain: Hunter's bound; boole: the paper's sum).
     #[arg(long, value_enum, default_value_t = crate::plan_cmd::AccountingArg::Auto)]
     risk_accounting: crate::plan_cmd::AccountingArg,
+    /// Alg. 1 attempts per problem for the proposed planner: the 0 % candidate, then fresh
+    /// RRT-Connect candidates (seeds seed + 1, …) until one is solved.
+    #[arg(long, default_value_t = 1)]
+    candidates: usize,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
     mbm_dir: PathBuf,
@@ -114,8 +118,12 @@ pub fn run(a: BenchArgs) -> Result<()> {
             BenchSettings::default().model_margin_m
         }),
         risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(std::path::Path::new("oracle"))),
+        candidates: a.candidates,
         ..Default::default()
     };
+    if settings.candidates == 0 {
+        bail!("--candidates must be ≥ 1");
+    }
     if !(settings.model_margin_m.is_finite() && settings.model_margin_m >= 0.0) {
         bail!("--model-margin must be ≥ 0 m, got {}", settings.model_margin_m);
     }
@@ -164,7 +172,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     let header = format!(
-        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting; {:.0} s in all on this machine.",
+        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, up to {} candidates; {:.0} s in all on this machine.",
         a.set,
         a.count,
         a.risk,
@@ -173,6 +181,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         a.model.as_deref().map_or("models/fetch (shipped)".to_string(), |m| m.display().to_string()),
         settings.model_margin_m,
         settings.risk_accounting,
+        settings.candidates,
         t0.elapsed().as_secs_f64()
     );
     write_outputs(&a.out, &rows, &header)?;

@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_plan::{
-    path_length, plan_safe, rrt_connect, OracleDistance, RiskAccounting, RiskBound, RrtSettings, RrtStatus,
+    path_length, plan_safe_candidates, rrt_connect, OracleDistance, RiskAccounting, RiskBound, RrtSettings, RrtStatus,
     SafePlanSettings,
 };
 use ssdf_scene::CollisionWorld;
@@ -113,6 +113,10 @@ pub struct PlanArgs {
     /// Seed of the candidate planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Alg. 1 attempts for the proposed method: the candidate, then fresh RRT-Connect
+    /// candidates with seeds seed + 1, … until one is solved.
+    #[arg(long, default_value_t = 1)]
+    candidates: usize,
     /// Output path file (JSON).
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
@@ -172,6 +176,7 @@ impl PlanArgs {
             goal_risk_weight: None,
             model_margin: None,
             seed,
+            candidates: 1,
             out,
             json: false,
         }
@@ -210,6 +215,9 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     settings
         .validate()
         .context("plan settings (--risk, --spacing, --trust-region, --risk-weight, --goal-risk-weight)")?;
+    if a.candidates == 0 {
+        bail!("--candidates must be ≥ 1");
+    }
     if !(a.candidate_inflation.is_finite() && a.candidate_inflation >= 0.0) {
         bail!("--candidate-inflation must be ≥ 0, got {}", a.candidate_inflation);
     }
@@ -258,7 +266,24 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         let mut poses = robot.new_poses();
         robot.fk(&p.goal, &mut poses)?;
         let goal_pose = *poses.world_from_link(tip);
-        let out = plan_safe(&robot, model.as_ref(), &spheres, &p.noise_free, &rrt.path, tip, &goal_pose, &settings);
+        let multi = plan_safe_candidates(
+            &robot,
+            model.as_ref(),
+            &spheres,
+            &p.noise_free,
+            &world,
+            &rrt.path,
+            a.seed,
+            a.candidates,
+            tip,
+            &goal_pose,
+            &settings,
+            &RrtSettings::default(),
+        );
+        let out = multi.outcome;
+        file.candidate = multi.candidate;
+        file.seed = multi.seed;
+        *file.timings_s.entry("candidate_plan".into()).or_insert(0.0) += multi.extra_candidate_time_s;
         let mut t = out.ccik_step_times_s.clone();
         t.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));
         file.ccik_median_s = t.get(t.len() / 2).copied();
@@ -271,7 +296,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         file.path_length_rad = path_length(&out.path);
         file.timings_s.insert("model".into(), out.model_time_s);
         file.timings_s.insert("ccik".into(), out.ccik_time_s);
-        file.timings_s.insert("safe_plan".into(), out.total_time_s);
+        file.timings_s.insert("safe_plan".into(), multi.safe_time_s);
     }
     file.timings_s.insert("total".into(), t0.elapsed().as_secs_f64());
     let text = serde_json::to_string_pretty(&file)?;

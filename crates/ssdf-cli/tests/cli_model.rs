@@ -88,6 +88,7 @@ fn dataset_train_query_eval_pipeline() {
         ("--spacing=0", "waypoint_spacing_rad"),
         ("--trust-region=-0.1", "trust_region"),
         ("--risk-weight=NaN", "risk_weight"),
+        ("--candidates=0", "--candidates"),
     ] {
         let _ = std::fs::remove_file(&path);
         fails_with(&ssdf(&["plan", "--problem", prob.to_str().unwrap(), "--out", path.to_str().unwrap(), flag]), field);

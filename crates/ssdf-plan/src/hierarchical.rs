@@ -749,3 +749,86 @@ pub fn plan_safe(
         mean_pairs_per_step: pairs_total as f64 / (steps.max(1)) as f64,
     }
 }
+
+/// Result of [`plan_safe_candidates`].
+#[derive(Clone, Debug)]
+pub struct CandidatesOutcome {
+    /// The kept attempt: the first solved one, else the one ending nearest the goal.
+    pub outcome: SafePlanOutcome,
+    /// Its candidate path.
+    pub candidate: Vec<Vec<f64>>,
+    /// Its RRT-Connect seed.
+    pub seed: u64,
+    /// Alg. 1 runs made.
+    pub attempts: usize,
+    /// Time spent planning the extra candidates (s).
+    pub extra_candidate_time_s: f64,
+    /// Time spent in Alg. 1 over all attempts (s).
+    pub safe_time_s: f64,
+}
+
+/// Alg. 1 over up to `max_attempts` RRT-Connect candidates: `first` (planned with `seed`), then
+/// fresh candidates with seeds `seed + 1`, `seed + 2`, … on `world`, until one is solved.
+/// Alg. 1 is local: a candidate whose approach to the goal is risky fails where another
+/// route may not.
+#[allow(clippy::too_many_arguments)]
+pub fn plan_safe_candidates(
+    robot: &RobotModel,
+    model: &dyn DistanceModel,
+    spheres: &[([f64; 3], f64)],
+    noise_free: &[Obstacle],
+    world: &ssdf_scene::CollisionWorld,
+    first: &[Vec<f64>],
+    seed: u64,
+    max_attempts: usize,
+    tip: usize,
+    goal_pose: &Isometry3<f64>,
+    settings: &SafePlanSettings,
+    rrt: &crate::RrtSettings,
+) -> CandidatesOutcome {
+    use rand::SeedableRng;
+    let (start, goal) = (first[0].clone(), first[first.len() - 1].clone());
+    let mut best: Option<CandidatesOutcome> = None;
+    let mut extra = 0.0;
+    let mut safe = 0.0;
+    for k in 0..max_attempts.max(1) {
+        let (cand, s) = if k == 0 {
+            (first.to_vec(), seed)
+        } else {
+            let s = seed + k as u64;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
+            let out = crate::rrt_connect(robot, world, &start, &goal, rrt, &mut rng);
+            extra += out.plan_time_s + out.simplify_time_s;
+            if out.status != crate::RrtStatus::Solved {
+                continue;
+            }
+            (out.path, s)
+        };
+        let out = plan_safe(robot, model, spheres, noise_free, &cand, tip, goal_pose, settings);
+        safe += out.total_time_s;
+        let solved = out.status == SafePlanStatus::Solved;
+        let better = best.as_ref().is_none_or(|b| out.final_position_error_m < b.outcome.final_position_error_m);
+        if solved || better {
+            best = Some(CandidatesOutcome {
+                outcome: out,
+                candidate: cand,
+                seed: s,
+                attempts: 0,
+                extra_candidate_time_s: 0.0,
+                safe_time_s: 0.0,
+            });
+        }
+        if solved {
+            let mut b = best.expect("just set");
+            b.attempts = k + 1;
+            b.extra_candidate_time_s = extra;
+            b.safe_time_s = safe;
+            return b;
+        }
+    }
+    let mut b = best.expect("the first attempt always runs");
+    b.attempts = max_attempts.max(1);
+    b.extra_candidate_time_s = extra;
+    b.safe_time_s = safe;
+    b
+}

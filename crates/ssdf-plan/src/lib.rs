@@ -14,7 +14,10 @@ pub mod tail;
 pub use ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskPair};
 pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;
-pub use hierarchical::{densify, plan_safe, RiskAccounting, SafePlanOutcome, SafePlanSettings, SafePlanStatus};
+pub use hierarchical::{
+    densify, plan_safe, plan_safe_candidates, CandidatesOutcome, RiskAccounting, SafePlanOutcome, SafePlanSettings,
+    SafePlanStatus,
+};
 pub use oracle::OracleDistance;
 pub use rrt_connect::{path_length, rrt_connect, simplify, RrtOutcome, RrtSettings, RrtStatus};
 pub use tail::{erfc, normal_tail, RiskBound};
