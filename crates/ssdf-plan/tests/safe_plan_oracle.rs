@@ -9,12 +9,22 @@ use ssdf_risk::{mc_risk, RiskSettings};
 use ssdf_robot::RobotModel;
 use ssdf_scene::{generate, CollisionWorld, GenerateOutcome, GeneratorSettings};
 
-#[test]
-fn oracle_plan_reaches_goal_within_budget() {
+/// A generated problem (objects filtered by `keep`), its RRT-Connect candidate (seed 0, no
+/// time limit), the oracle, the tip link and the goal's tip pose.
+struct Setup {
+    robot: RobotModel,
+    p: ssdf_scene::Problem,
+    spheres: Vec<([f64; 3], f64)>,
+    cand: Vec<Vec<f64>>,
+    oracle: OracleDistance,
+    tip: usize,
+    goal_pose: nalgebra::Isometry3<f64>,
+}
+
+fn setup(seed: u64, keep: impl Fn(&str) -> bool) -> Setup {
     let robot = RobotModel::fetch();
-    let GenerateOutcome::Generated(mut p, _) = generate(&robot, 2, &GeneratorSettings::default()) else { panic!() };
-    // Keep the two objects farthest from the can: a feasible but non-trivial set.
-    p.sensed_spheres.retain(|s| s.object == "Object1" || s.object == "Object5");
+    let GenerateOutcome::Generated(mut p, _) = generate(&robot, seed, &GeneratorSettings::default()) else { panic!() };
+    p.sensed_spheres.retain(|s| keep(&s.object));
     let spheres = p.sphere_list();
     let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
@@ -26,8 +36,15 @@ fn oracle_plan_reaches_goal_within_budget() {
     let mut poses = robot.new_poses();
     robot.fk(&p.goal, &mut poses).unwrap();
     let goal_pose = *poses.world_from_link(tip);
+    Setup { robot, p: *p, spheres, cand: cand.path, oracle, tip, goal_pose }
+}
+
+#[test]
+fn oracle_plan_reaches_goal_within_budget() {
+    // Keep the two objects farthest from the can: a feasible but non-trivial set.
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(2, |o| o == "Object1" || o == "Object5");
     let s = SafePlanSettings::default();
-    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand.path, tip, &goal_pose, &s);
+    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
     assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
     assert!(out.final_position_error_m <= s.goal_position_tolerance_m);
     assert!(out.final_orientation_error_rad <= s.goal_orientation_tolerance_rad);
@@ -61,26 +78,14 @@ fn oracle_plan_reaches_goal_within_budget() {
 /// per-waypoint sum, the paper's Boole accounting included, must at least charge).
 #[test]
 fn chain_bound_covers_monte_carlo_and_beats_per_waypoint_sums() {
-    let robot = RobotModel::fetch();
-    let GenerateOutcome::Generated(p, _) = generate(&robot, 3, &GeneratorSettings::default()) else { panic!() };
-    let spheres = p.sphere_list();
-    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let settings = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
-    let cand = rrt_connect(&robot, &world, &p.start, &p.goal, &settings, &mut rng);
-    assert_eq!(cand.status, RrtStatus::Solved);
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(3, |_| true);
     let sigma = p.sensing.sigma_m();
-    let oracle = OracleDistance::new(robot.clone(), sigma);
-    let tip = robot.tip_link().unwrap();
-    let mut poses = robot.new_poses();
-    robot.fk(&p.goal, &mut poses).unwrap();
-    let goal_pose = *poses.world_from_link(tip);
     let s = SafePlanSettings {
         model_margin_m: 0.0,
         risk_accounting: ssdf_plan::RiskAccounting::Chain,
         ..Default::default()
     };
-    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand.path, tip, &goal_pose, &s);
+    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
     assert!(out.risk_bound <= s.risk_budget + 1e-12);
     assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);
     let mc = mc_risk(
