@@ -25,7 +25,8 @@
 //!   evaluation's events add to Hunter's bound (plus the culled tail mass in full). A waypoint
 //!   whose fresh bound would break the budget is dropped and its step retried from the same
 //!   waypoint with half the trust box (and half the risk allowance, down to a quarter), up to
-//!   4 times, before the planner reports infeasible.
+//!   4 times per step (16 per plan), before the planner reports infeasible (goal not reached
+//!   when the plan's retries run out).
 //! * **Goal clearance**: a deterministic row never asks for more clearance than the goal
 //!   configuration itself has (minus 1 mm): the bounding spheres are conservative, and a
 //!   grasp goal may sit closer to the table than `obstacle_margin_m`.
