@@ -31,6 +31,13 @@ pub struct DatasetArgs {
     /// |P_N|/K: near points per link.
     #[arg(long, default_value_t = 10)]
     near: usize,
+    /// How far outside a link's surface near points lie at most (m).
+    #[arg(long, default_value_t = 0.03, allow_hyphen_values = true)]
+    near_margin: f64,
+    /// Draw near points about uniformly in their distance to the surface (instead of uniformly
+    /// in a ball around a link shape, which favours the far end of a wide margin).
+    #[arg(long)]
+    near_uniform_in_distance: bool,
     /// |P_I|/K: inside points per link.
     #[arg(long, default_value_t = 20)]
     inside: usize,
@@ -52,6 +59,8 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         n_configs: a.configs,
         n_random: a.random,
         n_near_per_link: a.near,
+        near_margin_m: a.near_margin,
+        near_uniform_in_distance: a.near_uniform_in_distance,
         n_inside_per_link: a.inside,
         n_noisy: a.noisy,
         sigma_m: a.sigma,

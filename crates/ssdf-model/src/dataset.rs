@@ -19,7 +19,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal, UnitBall};
+use rand_distr::{Distribution, StandardNormal, UnitBall, UnitSphere};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use ssdf_robot::RobotModel;
@@ -47,6 +47,14 @@ pub struct DatasetSettings {
     pub sigma_m: f64,
     /// How far outside a link surface "near" points lie at most (m).
     pub near_margin_m: f64,
+    /// How near points are drawn. `false` (the shipped model's datasets): uniform in the ball of
+    /// radius r + `near_margin_m` around one of the link's shapes (bounding sphere of radius r),
+    /// kept when 0 < d ≤ `near_margin_m` — the density grows with the distance, so with a wide
+    /// margin most points lie far out. `true`: a uniform direction at distance r + U·margin
+    /// from the shape's centre (U uniform in (0, 1)), kept under the same test — about
+    /// uniform in the distance to the surface, so a wide margin still covers contact.
+    #[serde(default)]
+    pub near_uniform_in_distance: bool,
     /// Workspace box minimum corner (base frame, m).
     pub workspace_min_m: [f64; 3],
     /// Workspace box maximum corner (base frame, m).
@@ -65,6 +73,7 @@ impl Default for DatasetSettings {
             n_noisy: 50,
             sigma_m: 0.02,
             near_margin_m: 0.03,
+            near_uniform_in_distance: false,
             // Covers the Fetch arm's reach around the base (shoulder ≈ 1 m high, reach ≈ 1.1 m).
             workspace_min_m: [-0.5, -1.1, 0.0],
             workspace_max_m: [1.3, 1.1, 1.9],
@@ -327,9 +336,14 @@ fn one_config(
                 for _ in 0..2000 {
                     let shape = &shapes[rng.gen_range(0..shapes.len())];
                     let (c, r) = shape.bounding_sphere_in_link();
-                    let reach = if inside { r } else { r + s.near_margin_m };
-                    let u: [f64; 3] = UnitBall.sample(rng);
-                    let p_link = c + nalgebra::Vector3::from(u) * reach;
+                    let p_link = if !inside && s.near_uniform_in_distance {
+                        let dir: [f64; 3] = UnitSphere.sample(rng);
+                        c + nalgebra::Vector3::from(dir) * (r + rng.gen::<f64>() * s.near_margin_m)
+                    } else {
+                        let reach = if inside { r } else { r + s.near_margin_m };
+                        let u: [f64; 3] = UnitBall.sample(rng);
+                        c + nalgebra::Vector3::from(u) * reach
+                    };
                     let p = poses.world_from_link(l) * p_link;
                     let d = model.signed_distance(&poses, l, &p);
                     if (inside && d < 0.0) || (!inside && d > 0.0 && d <= s.near_margin_m) {
@@ -414,6 +428,49 @@ mod tests {
         assert!((var_sum / count - want).abs() < 0.03 * want, "{} vs {want}", var_sum / count);
         // Near rows are within the margin, inside rows inside the link they were made for.
         assert!(ds.header.colliding_row_fraction > 0.2);
+    }
+
+    /// Near points lie within the margin of the link they were drawn for; with
+    /// `near_uniform_in_distance` at least a third of them in the first third of the margin
+    /// (measured 0.45; the distance to the link is at most that to the drawn shape), clearly
+    /// more than the volume-weighted ball sampler puts there (0.26). Distances from the robot
+    /// model.
+    #[test]
+    fn near_points_cover_the_margin() {
+        let model = RobotModel::fetch();
+        let k = model.distance_links().len();
+        let fraction_close = |uniform: bool| {
+            let s = DatasetSettings {
+                n_configs: 8,
+                n_random: 0,
+                n_near_per_link: 30,
+                n_inside_per_link: 0,
+                near_margin_m: 0.1,
+                near_uniform_in_distance: uniform,
+                ..Default::default()
+            };
+            let ds = Dataset::generate(&model, &s, &|_| {}).unwrap();
+            assert_eq!(ds.header.shortfall, 0);
+            let n = ds.dof();
+            let mut poses = model.new_poses();
+            let (mut close, mut total) = (0, 0);
+            for i in 0..ds.header.n_rows {
+                let r = ds.row(i);
+                let link = (i % (k * 30)) / 30;
+                let q: Vec<f64> = r[..n].iter().map(|&v| v as f64).collect();
+                model.fk(&q, &mut poses).unwrap();
+                let p = Point3::new(r[n] as f64, r[n + 1] as f64, r[n + 2] as f64);
+                let d = model.signed_distance(&poses, model.distance_links()[link], &p);
+                assert!(d > 0.0 && d <= 0.1 + 1e-6, "row {i}: d = {d}");
+                close += usize::from(d <= 0.1 / 3.0);
+                total += 1;
+            }
+            close as f64 / total as f64
+        };
+        let (uniform, ball) = (fraction_close(true), fraction_close(false));
+        assert!(uniform > 0.3 && uniform < 0.6, "uniform in distance: {uniform}");
+        eprintln!("close fraction: uniform {uniform:.3}, ball {ball:.3}");
+        assert!(ball < uniform - 0.1, "ball: {ball}, uniform {uniform}");
     }
 
     #[test]
