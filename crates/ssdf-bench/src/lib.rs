@@ -61,10 +61,18 @@ pub struct BenchSettings {
     /// seeds seed + 1, … until one is solved (1 = the paper's single candidate).
     #[serde(default = "one")]
     pub candidates: usize,
+    /// Length of the straight approach that ends the proposed planner's candidates (m; 0 =
+    /// RRT-Connect straight to the goal), see `ssdf_plan::approach`.
+    #[serde(default = "approach_default")]
+    pub approach_m: f64,
 }
 
 fn one() -> usize {
     1
+}
+
+fn approach_default() -> f64 {
+    ssdf_plan::ApproachSettings::default().distance_m
 }
 
 fn boole() -> RiskAccounting {
@@ -82,6 +90,7 @@ impl Default for BenchSettings {
             model_margin_m: 0.02,
             risk_accounting: RiskAccounting::Boole,
             candidates: 1,
+            approach_m: approach_default(),
         }
     }
 }
@@ -122,6 +131,14 @@ pub struct Row {
     /// Proposed: distance of the path's final tip position from the goal pose (m); NaN for the
     /// baselines (their paths end at the goal configuration).
     pub goal_error_m: f64,
+    /// Proposed: tip travel of the straight approach that ends its candidate (m); NaN when the
+    /// candidate goes straight to the goal, and for the baselines. (Last CSV column.)
+    #[serde(default = "nan")]
+    pub approach_m: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 fn snake<T: Serialize>(v: &T) -> String {
@@ -180,6 +197,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             time_total_s: t,
             seed: s.seed,
             goal_error_m: f64::NAN,
+            approach_m: f64::NAN,
         });
     }
     if let (true, Some(model)) = (s.proposed, model) {
@@ -201,6 +219,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             time_total_s: t_cand,
             seed: s.seed,
             goal_error_m: f64::NAN,
+            approach_m: f64::NAN,
         };
         if let (Some((cand, init)), Some(tip)) = (candidate0, robot.tip_link()) {
             let mut poses = robot.new_poses();
@@ -213,6 +232,8 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
                 ..Default::default()
             };
             let world0 = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+            let approach = (s.approach_m > 0.0)
+                .then(|| ssdf_plan::ApproachSettings { distance_m: s.approach_m, ..Default::default() });
             let multi = plan_safe_candidates(
                 robot,
                 model,
@@ -226,9 +247,10 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
                 &goal_pose,
                 &settings,
                 &RrtSettings::default(),
+                approach.as_ref(),
             );
             let out = multi.outcome;
-            row.initial_risk = if multi.seed == s.seed {
+            row.initial_risk = if multi.candidate == cand {
                 init
             } else {
                 mc_risk(robot, &p.noise_free, &spheres, sigma, &multi.candidate, &mc).risk
@@ -238,6 +260,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.success = out.status == SafePlanStatus::Solved;
             row.risk_bound = out.risk_bound;
             row.goal_error_m = out.final_position_error_m;
+            row.approach_m = multi.approach_m.unwrap_or(f64::NAN);
             row.time_safe_s = multi.safe_time_s;
             row.time_total_s = row.time_candidate_s + multi.safe_time_s;
             if out.path.len() >= 2 {
@@ -276,11 +299,11 @@ pub const PAPER_TABLE: [(&str, &str); 5] = [
 /// Writes raw.csv, summary.md, risk_cdf.png and calibration.png into `dir`.
 pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), BenchError> {
     let werr = |p: &Path, e: String| BenchError::Write { path: p.display().to_string(), message: e };
-    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m\n");
+    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m\n");
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6}",
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6}",
             r.problem,
             r.method,
             r.status,
@@ -296,7 +319,8 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
             r.time_safe_s,
             r.time_total_s,
             r.seed,
-            r.goal_error_m
+            r.goal_error_m,
+            r.approach_m
         );
     }
     let p = dir.join("raw.csv");
@@ -348,6 +372,17 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
         let within = prop.iter().filter(|r| r.success && r.mc_ci_lo <= r.risk_bound).count();
         let solved = prop.iter().filter(|r| r.success).count();
         let _ = writeln!(md, "MC risk ≤ bound (within the 95 % interval) on {within} of {solved} solved problems.");
+        let approached: Vec<f64> = prop.iter().map(|r| r.approach_m).filter(|a| a.is_finite()).collect();
+        if !approached.is_empty() {
+            let (mean, _, _) = mean_sd(&approached);
+            let _ = writeln!(
+                md,
+                "Candidates ending with the straight approach: {} of {} (mean tip travel {mean:.3} m; solved among them: {}).",
+                approached.len(),
+                prop.len(),
+                prop.iter().filter(|r| r.approach_m.is_finite() && r.success).count()
+            );
+        }
         // Unsolved runs still return the path up to where they stopped: how far, and how safe.
         let partial: Vec<&&Row> = prop.iter().filter(|r| !r.success && r.mc_risk.is_finite()).collect();
         if !partial.is_empty() {

@@ -19,6 +19,7 @@ fn row(problem: &str, method: &str, success: bool, risk: f64, bound: f64, goal_e
         time_total_s: 0.5,
         seed: 7,
         goal_error_m,
+        approach_m: if method == "proposed" && problem != "c" { 0.2 } else { f64::NAN },
     }
 }
 
@@ -45,12 +46,16 @@ fn summary_and_csv_hold_the_rows_statistics() {
     // second (lo 0.49 > bound 0.1) violates.
     assert!(md.contains("Unsolved proposed runs (2): median distance left to the goal 0.300 m"), "{md}");
     assert!(md.contains("on 1 of 2."), "{md}");
+    // Approach on a and b (0.2 m each), solved among them: a.
+    assert!(md.contains("straight approach: 2 of 3 (mean tip travel 0.200 m; solved among them: 1)"), "{md}");
     let csv = std::fs::read_to_string(dir.join("raw.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 1 + rows.len());
-    assert!(lines[0].starts_with("problem,method,status,success,") && lines[0].ends_with(",seed,goal_error_m"));
+    assert!(
+        lines[0].starts_with("problem,method,status,success,") && lines[0].ends_with(",seed,goal_error_m,approach_m")
+    );
     let c = lines.iter().find(|l| l.starts_with("c,proposed,")).expect("row c/proposed");
-    assert!(c.starts_with("c,proposed,infeasible,false,") && c.ends_with(",7,0.100000"), "{c}");
+    assert!(c.starts_with("c,proposed,infeasible,false,") && c.ends_with(",7,0.100000,NaN"), "{c}");
     for f in ["risk_cdf.png", "calibration.png"] {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
     }

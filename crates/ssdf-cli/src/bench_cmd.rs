@@ -66,6 +66,10 @@ pub struct BenchArgs {
     /// RRT-Connect candidates (seeds seed + 1, …) until one is solved.
     #[arg(long, default_value_t = 1)]
     candidates: usize,
+    /// The proposed planner's candidates end with a straight approach of this length (m) along
+    /// the tip's +x axis in the goal's orientation; 0 = RRT-Connect straight to the goal.
+    #[arg(long, default_value_t = crate::plan_cmd::APPROACH_DEFAULT_M)]
+    approach: f64,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
     mbm_dir: PathBuf,
@@ -119,8 +123,12 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }),
         risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(std::path::Path::new("oracle"))),
         candidates: a.candidates,
+        approach_m: a.approach,
         ..Default::default()
     };
+    if !(settings.approach_m.is_finite() && settings.approach_m >= 0.0) {
+        bail!("--approach must be ≥ 0 (m), got {}", settings.approach_m);
+    }
     if settings.candidates == 0 {
         bail!("--candidates must be ≥ 1");
     }
@@ -172,7 +180,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     let header = format!(
-        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, up to {} candidates; {:.0} s in all on this machine.",
+        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, up to {} candidates, approach {} m; {:.0} s in all on this machine.",
         a.set,
         a.count,
         a.risk,
@@ -182,6 +190,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         settings.model_margin_m,
         settings.risk_accounting,
         settings.candidates,
+        settings.approach_m,
         t0.elapsed().as_secs_f64()
     );
     write_outputs(&a.out, &rows, &header)?;

@@ -11,8 +11,8 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_plan::{
-    path_length, plan_safe_candidates, rrt_connect, OracleDistance, RiskAccounting, RiskBound, RrtSettings, RrtStatus,
-    SafePlanSettings,
+    path_length, plan_safe_candidates, rrt_connect, ApproachSettings, OracleDistance, RiskAccounting, RiskBound,
+    RrtSettings, RrtStatus, SafePlanSettings,
 };
 use ssdf_scene::CollisionWorld;
 
@@ -117,6 +117,13 @@ pub struct PlanArgs {
     /// candidates with seeds seed + 1, … until one is solved.
     #[arg(long, default_value_t = 1)]
     candidates: usize,
+    /// Proposed method: the candidate ends with a straight approach of this length (m) along
+    /// the tip's +x axis in the goal's orientation (RRT-Connect plans to the pre-grasp pose);
+    /// 0 = RRT-Connect straight to the goal (the paper). Shortened where a joint limit or an
+    /// obstacle ends the line (not below half), else skipped; the path file's `approach_m`
+    /// records the tip travel used.
+    #[arg(long, default_value_t = APPROACH_DEFAULT_M)]
+    approach: f64,
     /// Output path file (JSON).
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
@@ -156,6 +163,9 @@ pub struct PathFile {
     pub path_length_rad: f64,
     /// Median CCIK step time (s), proposed.
     pub ccik_median_s: Option<f64>,
+    /// Proposed: tip travel (m) of the straight approach that ends the candidate, null when the
+    /// candidate goes straight to the goal.
+    pub approach_m: Option<f64>,
 }
 
 impl PlanArgs {
@@ -177,6 +187,7 @@ impl PlanArgs {
             model_margin: None,
             seed,
             candidates: 1,
+            approach: APPROACH_DEFAULT_M,
             out,
             json: false,
         }
@@ -188,6 +199,9 @@ fn snake<T: Serialize>(v: &T) -> String {
 }
 
 /// Runs `ssdf plan` and returns the path file (also written to --out).
+/// Default of `--approach` (m) on `plan` and `bench`.
+pub const APPROACH_DEFAULT_M: f64 = ssdf_plan::approach::DEFAULT_DISTANCE_M;
+
 pub fn run(a: PlanArgs) -> Result<PathFile> {
     if !(a.risk.is_finite() && a.risk > 0.0 && a.risk < 1.0) {
         bail!("--risk must be in (0, 1), got {}", a.risk);
@@ -221,6 +235,10 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     if !(a.candidate_inflation.is_finite() && a.candidate_inflation >= 0.0) {
         bail!("--candidate-inflation must be ≥ 0, got {}", a.candidate_inflation);
     }
+    if !(a.approach.is_finite() && a.approach >= 0.0) {
+        bail!("--approach must be ≥ 0 (m), got {}", a.approach);
+    }
+    let approach = (a.approach > 0.0).then(|| ApproachSettings { distance_m: a.approach, ..Default::default() });
     let (p, robot) = load_problem(&a.problem)?;
     let t0 = Instant::now();
     let spheres = p.sphere_list();
@@ -249,6 +267,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         final_orientation_error_rad: None,
         path_length_rad: path_length(&rrt.path),
         ccik_median_s: None,
+        approach_m: None,
     };
     if a.method == Method::Proposed && rrt.status == RrtStatus::Solved {
         let model_dir = a.model.clone().unwrap_or_else(default_model_dir);
@@ -279,10 +298,12 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             &goal_pose,
             &settings,
             &RrtSettings::default(),
+            approach.as_ref(),
         );
         let out = multi.outcome;
         file.candidate = multi.candidate;
         file.seed = multi.seed;
+        file.approach_m = multi.approach_m;
         *file.timings_s.entry("candidate_plan".into()).or_insert(0.0) += multi.extra_candidate_time_s;
         let mut t = out.ccik_step_times_s.clone();
         t.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));

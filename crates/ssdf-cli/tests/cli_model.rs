@@ -89,6 +89,7 @@ fn dataset_train_query_eval_pipeline() {
         ("--trust-region=-0.1", "trust_region"),
         ("--risk-weight=NaN", "risk_weight"),
         ("--candidates=0", "--candidates"),
+        ("--approach=-0.1", "--approach"),
     ] {
         let _ = std::fs::remove_file(&path);
         fails_with(&ssdf(&["plan", "--problem", prob.to_str().unwrap(), "--out", path.to_str().unwrap(), flag]), field);

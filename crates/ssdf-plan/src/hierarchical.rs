@@ -430,9 +430,14 @@ impl Planner<'_> {
         let n = self.robot.dof();
         let mut rows = Vec::new();
         let mut jac = Matrix6xX::zeros(n);
+        // Never more than the goal's own clearance minus the slack, but never a penetration
+        // where the goal is clear: at most half of a small positive goal clearance.
         let margin = |d_goal: Option<&f64>| {
             let m = self.s.obstacle_margin_m;
-            d_goal.map_or(m, |&dg| m.min(dg - GOAL_CLEARANCE_SLACK_M))
+            d_goal.map_or(m, |&dg| {
+                let g = dg - GOAL_CLEARANCE_SLACK_M;
+                m.min(if dg > 0.0 { g.max(0.5 * dg) } else { g })
+            })
         };
         let mut idx = 0usize;
         for (l, link) in self.robot.links().iter().enumerate() {
@@ -703,7 +708,14 @@ pub fn plan_safe(
             failed_step = Some(i);
             break;
         }
-        let q_new: Vec<f64> = q.iter().zip(&sol.dq).map(|(a, d)| a + d).collect();
+        // The box keeps a 1e-9 sliver beyond a limit the waypoint sits on (the barrier needs an
+        // interior): clamp, so no waypoint leaves the joint limits.
+        let q_new: Vec<f64> = q
+            .iter()
+            .zip(&sol.dq)
+            .enumerate()
+            .map(|(k, (a, d))| if limited[k] { (a + d).clamp(bounds[k].0, bounds[k].1) } else { a + d })
+            .collect();
         robot.fk_unchecked(&q_new, &mut poses);
         let ev = planner.evaluate(&q_new, &poses);
         pairs_total += ev.pairs.len();
@@ -760,6 +772,9 @@ pub struct CandidatesOutcome {
     pub candidate: Vec<Vec<f64>>,
     /// Its RRT-Connect seed.
     pub seed: u64,
+    /// Tip travel of the straight approach that ends the candidate (m), `None` when the
+    /// candidate goes straight to the goal (no approach asked for, or it could not be built).
+    pub approach_m: Option<f64>,
     /// Alg. 1 runs made.
     pub attempts: usize,
     /// Time spent planning the extra candidates (s).
@@ -771,7 +786,10 @@ pub struct CandidatesOutcome {
 /// Alg. 1 over up to `max_attempts` RRT-Connect candidates: `first` (planned with `seed`), then
 /// fresh candidates with seeds `seed + 1`, `seed + 2`, … on `world`, until one is solved.
 /// Alg. 1 is local: a candidate whose approach to the goal is risky fails where another
-/// route may not.
+/// route may not. With `approach`, every attempt's candidate (the first included, planned
+/// with `seed`) is RRT-Connect to the pre-grasp state followed by the straight approach of
+/// [`crate::approach`]; `first` is used only where the approach cannot be built or the first
+/// attempt finds no route to the pre-grasp state.
 #[allow(clippy::too_many_arguments)]
 pub fn plan_safe_candidates(
     robot: &RobotModel,
@@ -786,24 +804,37 @@ pub fn plan_safe_candidates(
     goal_pose: &Isometry3<f64>,
     settings: &SafePlanSettings,
     rrt: &crate::RrtSettings,
+    approach: Option<&crate::ApproachSettings>,
 ) -> CandidatesOutcome {
     use rand::SeedableRng;
     let (start, goal) = (first[0].clone(), first[first.len() - 1].clone());
     let mut best: Option<CandidatesOutcome> = None;
     let mut extra = 0.0;
     let mut safe = 0.0;
+    // The approach states are the same for every attempt (the goal fixes them).
+    let t_approach = Instant::now();
+    let states = approach.and_then(|a| crate::approach_states(robot, world, tip, &goal, goal_pose, a));
+    extra += t_approach.elapsed().as_secs_f64();
+    let approach_m = states.as_ref().map(|st| crate::approach::tip_travel_m(robot, tip, st));
     for k in 0..max_attempts.max(1) {
-        let (cand, s) = if k == 0 {
-            (first.to_vec(), seed)
+        let (cand, s, used) = if k == 0 && states.is_none() {
+            (first.to_vec(), seed, false)
         } else {
             let s = seed + k as u64;
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
-            let out = crate::rrt_connect(robot, world, &start, &goal, rrt, &mut rng);
+            let end = states.as_ref().map_or(&goal, |st| &st[0]);
+            let mut out = crate::rrt_connect(robot, world, &start, end, rrt, &mut rng);
             extra += out.plan_time_s + out.simplify_time_s;
-            if out.status != crate::RrtStatus::Solved {
-                continue;
+            match (out.status == crate::RrtStatus::Solved, &states) {
+                (true, Some(st)) => {
+                    out.path.extend(st.iter().skip(1).cloned());
+                    (out.path, s, true)
+                }
+                (true, None) => (out.path, s, false),
+                // No route to the pre-grasp state: the first attempt keeps the plain candidate.
+                (false, _) if k == 0 => (first.to_vec(), seed, false),
+                (false, _) => continue,
             }
-            (out.path, s)
         };
         let out = plan_safe(robot, model, spheres, noise_free, &cand, tip, goal_pose, settings);
         safe += out.total_time_s;
@@ -814,6 +845,7 @@ pub fn plan_safe_candidates(
                 outcome: out,
                 candidate: cand,
                 seed: s,
+                approach_m: if used { approach_m } else { None },
                 attempts: 0,
                 extra_candidate_time_s: 0.0,
                 safe_time_s: 0.0,

@@ -3,6 +3,7 @@
 //! Planning (§IV-B, §IV-C): the chance-constrained IK step as an exact convex program in Δq
 //! ([`ccik`]), with the per-pair risk functions in [`tail`].
 
+pub mod approach;
 pub mod ccik;
 pub mod chain;
 pub mod error;
@@ -11,6 +12,7 @@ pub mod oracle;
 pub mod rrt_connect;
 pub mod tail;
 
+pub use approach::{approach_states, candidate_with_approach, ApproachSettings};
 pub use ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskPair};
 pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;

@@ -39,6 +39,26 @@ fn setup(seed: u64, keep: impl Fn(&str) -> bool) -> Setup {
     Setup { robot, p: *p, spheres, cand: cand.path, oracle, tip, goal_pose }
 }
 
+/// Monte-Carlo risk of `path` on `p`'s sensed spheres (an estimate independent of the planner).
+fn mc(robot: &RobotModel, p: &ssdf_scene::Problem, path: &[Vec<f64>], samples: usize) -> ssdf_risk::RiskEstimate {
+    let s = RiskSettings { samples, ..Default::default() };
+    mc_risk(robot, &p.noise_free, &p.sphere_list(), p.sensing.sigma_m(), path, &s)
+}
+
+/// Every waypoint within the joint limits, every segment clear of the noise-free obstacles and
+/// of the robot itself at the collision checker's resolution (the deterministic part that the
+/// risk bound does not cover; Monte-Carlo would count a violation as risk 1).
+fn assert_deterministically_valid(robot: &RobotModel, p: &ssdf_scene::Problem, path: &[Vec<f64>]) {
+    let world = CollisionWorld::new(&p.noise_free, &[], 0.0);
+    let mut poses = robot.new_poses();
+    for (i, q) in path.iter().enumerate() {
+        assert!(robot.within_limits(q), "waypoint {i} outside the joint limits: {q:?}");
+        if i + 1 < path.len() {
+            assert!(world.motion_valid(robot, q, &path[i + 1], &mut poses), "segment {i} touches the table or itself");
+        }
+    }
+}
+
 #[test]
 fn oracle_plan_reaches_goal_within_budget() {
     // Keep the two objects farthest from the can: a feasible but non-trivial set.
@@ -51,14 +71,8 @@ fn oracle_plan_reaches_goal_within_budget() {
     assert!(out.risk_bound <= s.risk_budget + 1e-12);
     assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);
     assert_eq!(out.waypoint_risk.len(), out.path.len());
-    let mc = mc_risk(
-        &robot,
-        &p.noise_free,
-        &spheres,
-        p.sensing.sigma_m(),
-        &out.path,
-        &RiskSettings { samples: 5000, ..Default::default() },
-    );
+    assert_deterministically_valid(&robot, &p, &out.path);
+    let mc = mc(&robot, &p, &out.path, 5000);
     assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the bound {}", mc, out.risk_bound);
     eprintln!(
         "oracle plan: {} waypoints, bound {:.2e}, MC {:.4} {:?}, {:.3} s (model {:.3}, ccik {:.3})",
@@ -88,14 +102,8 @@ fn chain_bound_covers_monte_carlo_and_beats_per_waypoint_sums() {
     let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
     assert!(out.risk_bound <= s.risk_budget + 1e-12);
     assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);
-    let mc = mc_risk(
-        &robot,
-        &p.noise_free,
-        &spheres,
-        sigma,
-        &out.path,
-        &RiskSettings { samples: 8000, ..Default::default() },
-    );
+    assert_deterministically_valid(&robot, &p, &out.path);
+    let mc = mc(&robot, &p, &out.path, 8000);
     let per_state: f64 = out.path.iter().map(|q| ssdf_scene::state_risk_estimate(&robot, q, &spheres, sigma)).sum();
     eprintln!(
         "chain: {:?}, {} waypoints, bound {:.4}, MC {:.4} {:?}, Σ state risks {:.4}",
@@ -109,4 +117,53 @@ fn chain_bound_covers_monte_carlo_and_beats_per_waypoint_sums() {
     assert!(mc.risk > 1e-3, "the problem should carry real risk");
     assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the chain bound {}", mc, out.risk_bound);
     assert!(out.risk_bound < 0.7 * per_state, "chain bound {} vs per-waypoint sum {per_state}", out.risk_bound);
+}
+
+/// The straight approach ([`ssdf_plan::approach`]) on a full generated problem whose grasp sits
+/// between two objects, exact geometry, chain accounting (the CLI's defaults for
+/// `--model oracle`): the candidate must end with the approach (its last state the goal, the
+/// tip 0.2 m back along the gripper axis at the pre-grasp state), Alg. 1 must reach the goal
+/// within Δ, and the Monte-Carlo risk of the path must not exceed its bound. (Measured: the same
+/// problem with the plain RRT-Connect candidate of seed 0 ends infeasible, bound 0.1.)
+#[test]
+fn approach_candidate_reaches_a_grasp_between_objects() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(5, |_| true);
+    let s = SafePlanSettings {
+        model_margin_m: 0.0,
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        ..Default::default()
+    };
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    let rrt = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
+    let approach = ssdf_plan::ApproachSettings::default();
+    let multi = ssdf_plan::plan_safe_candidates(
+        &robot,
+        &oracle,
+        &spheres,
+        &p.noise_free,
+        &world,
+        &cand,
+        0,
+        1,
+        tip,
+        &goal_pose,
+        &s,
+        &rrt,
+        Some(&approach),
+    );
+    let out = &multi.outcome;
+    let c = &multi.candidate;
+    assert_eq!(c.last().unwrap(), &p.goal);
+    let mut poses = robot.new_poses();
+    let pre = &c[c.len() - 11];
+    robot.fk(pre, &mut poses).unwrap();
+    let back = goal_pose.translation.vector - poses.world_from_link(tip).translation.vector;
+    let axis = goal_pose.rotation * nalgebra::Vector3::x();
+    assert!((back - approach.distance_m * axis).norm() < 1e-3, "pre-grasp offset {back:?}");
+    assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
+    assert!(out.risk_bound <= s.risk_budget + 1e-12);
+    assert_deterministically_valid(&robot, &p, &out.path);
+    let mc = mc(&robot, &p, &out.path, 8000);
+    eprintln!("approach: {} waypoints, bound {:.4}, MC {:.4} {:?}", out.path.len(), out.risk_bound, mc.risk, mc.ci95);
+    assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the bound {}", mc, out.risk_bound);
 }
