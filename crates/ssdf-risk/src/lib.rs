@@ -125,7 +125,10 @@ pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
     let denom = 1.0 + z * z / nf;
     let centre = (p + z * z / (2.0 * nf)) / denom;
     let half = z * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt() / denom;
-    [(centre - half).max(0.0), (centre + half).min(1.0)]
+    // At k = 0 (k = n) the exact lower (upper) end is 0 (1); rounding would leave ~1e-19.
+    let lo = if k == 0 { 0.0 } else { (centre - half).clamp(0.0, p) };
+    let hi = if k >= n { 1.0 } else { (centre + half).clamp(p, 1.0) };
+    [lo, hi]
 }
 
 /// P(‖N(0, I₃)‖ > k): the chi distribution tail with 3 degrees of freedom.

@@ -66,6 +66,26 @@ fn estimators_agree_on_planned_paths_and_with_brute_force() {
     assert!(checked >= 2);
 }
 
+/// Wilson's interval against closed forms: k = 0 → [0, z²/(n + z²)], k = n → [n/(n + z²), 1],
+/// and the textbook 5 of 100 → [0.0215, 0.1118]; the estimate always inside its interval.
+#[test]
+fn wilson_interval_matches_closed_forms() {
+    let z2 = 1.959_963_984_540_054f64.powi(2);
+    let [lo, hi] = wilson95(0, 2000);
+    assert_eq!(lo, 0.0);
+    assert!((hi - z2 / (2000.0 + z2)).abs() < 1e-12, "{hi}");
+    let [lo, hi] = wilson95(2000, 2000);
+    assert_eq!(hi, 1.0);
+    assert!((lo - 2000.0 / (2000.0 + z2)).abs() < 1e-12, "{lo}");
+    let [lo, hi] = wilson95(5, 100);
+    assert!((lo - 0.0215).abs() < 1e-4 && (hi - 0.1118).abs() < 1e-4, "{lo} {hi}");
+    for (k, n) in [(0, 1), (1, 1), (1, 3), (7, 20000), (19999, 20000)] {
+        let [lo, hi] = wilson95(k, n);
+        let p = k as f64 / n as f64;
+        assert!(lo <= p && p <= hi && (0.0..=1.0).contains(&lo) && hi <= 1.0, "{k}/{n}: [{lo}, {hi}]");
+    }
+}
+
 #[test]
 fn analytic_half_space_case() {
     // A robot made of one huge sphere (R = 50 m) at the origin: a sensed sphere (r = 1 cm)
