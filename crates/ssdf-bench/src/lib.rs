@@ -126,7 +126,9 @@ pub struct Row {
     pub time_safe_s: f64,
     /// Total planning time (s).
     pub time_total_s: f64,
-    /// Seed.
+    /// Seed: the planner's RRT-Connect seed (for the proposed method the kept candidate's,
+    /// seed + k after k failed attempts with `--candidates`); Monte-Carlo uses the benchmark
+    /// seed.
     pub seed: u64,
     /// Proposed: distance of the path's final tip position from the goal pose (m); NaN for the
     /// baselines (their paths end at the goal configuration).
@@ -261,6 +263,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.risk_bound = out.risk_bound;
             row.goal_error_m = out.final_position_error_m;
             row.approach_m = multi.approach_m.unwrap_or(f64::NAN);
+            row.seed = multi.seed;
             row.time_safe_s = multi.safe_time_s;
             row.time_total_s = row.time_candidate_s + multi.safe_time_s;
             if out.path.len() >= 2 {
