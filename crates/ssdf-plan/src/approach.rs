@@ -156,6 +156,23 @@ fn next_state(
     world.motion_valid(robot, prev, &q, poses).then_some(q)
 }
 
+/// RRT-Connect from `start` to the first of the approach `states` (the pre-grasp state), the
+/// rest of `states` appended when it is solved.
+pub fn plan_to_approach<R: rand::Rng + ?Sized>(
+    robot: &RobotModel,
+    world: &CollisionWorld,
+    start: &[f64],
+    states: &[Vec<f64>],
+    rrt: &RrtSettings,
+    rng: &mut R,
+) -> RrtOutcome {
+    let mut out = rrt_connect(robot, world, start, &states[0], rrt, rng);
+    if out.status == RrtStatus::Solved {
+        out.path.extend(states.iter().skip(1).cloned());
+    }
+    out
+}
+
 /// A candidate path ending with the straight approach: RRT-Connect from `start` to the
 /// pre-grasp state, then the approach states onto `goal`; the second value is the approach's
 /// tip travel (m). Falls back to RRT-Connect straight to `goal` (second value `None`) when the
@@ -173,11 +190,9 @@ pub fn candidate_with_approach<R: rand::Rng + ?Sized>(
     rng: &mut R,
 ) -> (RrtOutcome, Option<f64>) {
     if let Some(states) = approach_states(robot, world, tip, goal, goal_pose, approach) {
-        let mut out = rrt_connect(robot, world, start, &states[0], rrt, rng);
+        let out = plan_to_approach(robot, world, start, &states, rrt, rng);
         if out.status == RrtStatus::Solved {
-            let travel = tip_travel_m(robot, tip, &states);
-            out.path.extend(states.into_iter().skip(1));
-            return (out, Some(travel));
+            return (out, Some(tip_travel_m(robot, tip, &states)));
         }
         // No route to the pre-grasp state within the limits: plan to the goal itself.
         let mut plain = rrt_connect(robot, world, start, goal, rrt, rng);

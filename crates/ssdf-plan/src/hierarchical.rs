@@ -822,15 +822,13 @@ pub fn plan_safe_candidates(
         } else {
             let s = seed + k as u64;
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
-            let end = states.as_ref().map_or(&goal, |st| &st[0]);
-            let mut out = crate::rrt_connect(robot, world, &start, end, rrt, &mut rng);
+            let out = match &states {
+                Some(st) => crate::approach::plan_to_approach(robot, world, &start, st, rrt, &mut rng),
+                None => crate::rrt_connect(robot, world, &start, &goal, rrt, &mut rng),
+            };
             extra += out.plan_time_s + out.simplify_time_s;
             match (out.status == crate::RrtStatus::Solved, &states) {
-                (true, Some(st)) => {
-                    out.path.extend(st.iter().skip(1).cloned());
-                    (out.path, s, true)
-                }
-                (true, None) => (out.path, s, false),
+                (true, st) => (out.path, s, st.is_some()),
                 // No route to the pre-grasp state: the first attempt keeps the plain candidate.
                 (false, _) if k == 0 => (first.to_vec(), seed, false),
                 (false, _) => continue,

@@ -12,7 +12,7 @@ pub mod oracle;
 pub mod rrt_connect;
 pub mod tail;
 
-pub use approach::{approach_states, candidate_with_approach, ApproachSettings};
+pub use approach::{approach_states, candidate_with_approach, plan_to_approach, ApproachSettings};
 pub use ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskPair};
 pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;
