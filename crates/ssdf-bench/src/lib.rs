@@ -16,8 +16,8 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use ssdf_model::DistanceModel;
 use ssdf_plan::{
-    path_length, plan_safe_candidates, rrt_connect, RiskAccounting, RrtSettings, RrtStatus, SafePlanSettings,
-    SafePlanStatus,
+    path_length, plan_safe_candidates, rrt_connect, CandidateOptions, RiskAccounting, RrtSettings, RrtStatus,
+    SafePlanProblem, SafePlanSettings, SafePlanStatus,
 };
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
@@ -171,6 +171,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
     let mc = RiskSettings { samples: s.mc_samples, seed: s.seed, ..Default::default() };
     let mut rows = Vec::new();
     let mut candidate0: Option<(Vec<Vec<f64>>, f64)> = None;
+    let mut t_cand = 0.0;
     for &inf in &s.inflations {
         let t0 = Instant::now();
         let world = CollisionWorld::new(&p.noise_free, &spheres, inf);
@@ -179,8 +180,11 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
         let t = t0.elapsed().as_secs_f64();
         let ok = out.status == RrtStatus::Solved;
         let est = ok.then(|| mc_risk(robot, &p.noise_free, &spheres, sigma, &out.path, &mc));
-        if inf == 0.0 && ok {
-            candidate0 = Some((out.path.clone(), est.as_ref().map(|e| e.risk).unwrap_or(f64::NAN)));
+        if inf == 0.0 {
+            t_cand = t;
+            if ok {
+                candidate0 = Some((out.path.clone(), est.as_ref().map(|e| e.risk).unwrap_or(f64::NAN)));
+            }
         }
         rows.push(Row {
             problem: p.name.clone(),
@@ -203,7 +207,6 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
         });
     }
     if let (true, Some(model)) = (s.proposed, model) {
-        let t_cand = rows.iter().find(|r| r.method == "inflated_0").map(|r| r.time_candidate_s).unwrap_or(0.0);
         let mut row = Row {
             problem: p.name.clone(),
             method: "proposed".into(),
@@ -223,7 +226,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             goal_error_m: f64::NAN,
             approach_m: f64::NAN,
         };
-        if let (Some((cand, init)), Some(tip)) = (candidate0, robot.tip_link()) {
+        if let Some(tip) = robot.tip_link() {
             let mut poses = robot.new_poses();
             robot.fk_unchecked(&p.goal, &mut poses);
             let goal_pose = *poses.world_from_link(tip);
@@ -236,28 +239,42 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let world0 = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
             let approach = (s.approach_m > 0.0)
                 .then(|| ssdf_plan::ApproachSettings { distance_m: s.approach_m, ..Default::default() });
-            let multi = plan_safe_candidates(
+            let problem = SafePlanProblem {
                 robot,
                 model,
-                &spheres,
-                &p.noise_free,
-                &world0,
-                &cand,
-                s.seed,
-                s.candidates,
+                spheres: &spheres,
+                noise_free: &p.noise_free,
+                world: &world0,
+                start: &p.start,
+                goal: &p.goal,
                 tip,
-                &goal_pose,
-                &settings,
-                &RrtSettings::default(),
-                approach.as_ref(),
-            );
-            let out = multi.outcome;
-            row.initial_risk = if multi.candidate == cand {
-                init
-            } else {
-                mc_risk(robot, &p.noise_free, &spheres, sigma, &multi.candidate, &mc).risk
+                goal_pose: &goal_pose,
             };
-            row.time_candidate_s = t_cand + multi.extra_candidate_time_s;
+            let rrt = RrtSettings::default();
+            // The 0 % baseline's path is the straight candidate (same seed, same world); without
+            // it (baselines skipped or failed) the planner plans its own.
+            let first = candidate0.as_ref().map(|(c, _)| &c[..]);
+            let options = CandidateOptions {
+                first,
+                seed: s.seed,
+                max_attempts: s.candidates,
+                rrt: &rrt,
+                approach: approach.as_ref(),
+            };
+            let multi = plan_safe_candidates(&problem, &options, &settings);
+            let reused = first.is_some_and(|f| multi.candidate == f);
+            let out = multi.outcome;
+            // The 0 % run's time counts only where its path is the candidate used.
+            row.time_candidate_s = multi.extra_candidate_time_s + if reused { t_cand } else { 0.0 };
+            row.time_total_s = row.time_candidate_s;
+            if out.status == SafePlanStatus::NoCandidate {
+                rows.push(row);
+                return rows;
+            }
+            row.initial_risk = match (&candidate0, reused) {
+                (Some((_, init)), true) => *init,
+                _ => mc_risk(robot, &p.noise_free, &spheres, sigma, &multi.candidate, &mc).risk,
+            };
             row.status = snake(&out.status);
             row.success = out.status == SafePlanStatus::Solved;
             row.risk_bound = out.risk_bound;

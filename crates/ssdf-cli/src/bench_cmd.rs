@@ -54,6 +54,9 @@ pub struct BenchArgs {
     /// Skip the proposed planner (baselines only).
     #[arg(long)]
     no_proposed: bool,
+    /// Skip the inflated baselines (the proposed planner only).
+    #[arg(long, conflicts_with = "no_proposed")]
+    no_baselines: bool,
     /// Margin (m) subtracted from the network's distances in the proposed planner (its own error
     /// near contact; default 0.02, or 0 with `--model oracle`; 0 = the paper's formulation).
     #[arg(long)]
@@ -116,6 +119,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         mc_samples: a.samples,
         seed: a.seed,
         proposed: !a.no_proposed,
+        inflations: if a.no_baselines { Vec::new() } else { BenchSettings::default().inflations },
         model_margin_m: a.model_margin.unwrap_or(if a.model.as_deref() == Some(std::path::Path::new("oracle")) {
             0.0
         } else {
@@ -124,7 +128,6 @@ pub fn run(a: BenchArgs) -> Result<()> {
         risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(std::path::Path::new("oracle"))),
         candidates: a.candidates,
         approach_m: a.approach,
-        ..Default::default()
     };
     if !(settings.approach_m.is_finite() && settings.approach_m >= 0.0) {
         bail!("--approach must be ≥ 0 (m), got {}", settings.approach_m);

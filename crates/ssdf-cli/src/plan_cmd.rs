@@ -11,8 +11,8 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_plan::{
-    path_length, plan_safe_candidates, rrt_connect, ApproachSettings, OracleDistance, RiskAccounting, RiskBound,
-    RrtSettings, RrtStatus, SafePlanSettings,
+    path_length, plan_safe_candidates, rrt_connect, ApproachSettings, CandidateOptions, OracleDistance, RiskAccounting,
+    RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus,
 };
 use ssdf_scene::CollisionWorld;
 
@@ -244,19 +244,15 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     let spheres = p.sphere_list();
     let inflation = if a.method == Method::Inflated { a.inflation } else { a.candidate_inflation };
     let world = CollisionWorld::new(&p.noise_free, &spheres, inflation);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
-    let rrt = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
     let mut timings = BTreeMap::new();
-    timings.insert("candidate_plan".to_string(), rrt.plan_time_s);
-    timings.insert("candidate_simplify".to_string(), rrt.simplify_time_s);
     let mut file = PathFile {
         joint_names: robot.group_joint_names().iter().map(|s| s.to_string()).collect(),
-        waypoints: rrt.path.clone(),
+        waypoints: Vec::new(),
         risk_bound: None,
         waypoint_risk: Vec::new(),
-        candidate: rrt.path.clone(),
-        status: snake(&rrt.status),
-        timings_s: timings,
+        candidate: Vec::new(),
+        status: String::new(),
+        timings_s: BTreeMap::new(),
         method: match a.method {
             Method::Proposed => "proposed".into(),
             Method::Inflated => "inflated".into(),
@@ -265,11 +261,21 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         seed: a.seed,
         final_position_error_m: None,
         final_orientation_error_rad: None,
-        path_length_rad: path_length(&rrt.path),
+        path_length_rad: 0.0,
         ccik_median_s: None,
         approach_m: None,
     };
-    if a.method == Method::Proposed && rrt.status == RrtStatus::Solved {
+    if a.method == Method::Inflated {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+        let rrt = rrt_connect(&robot, &world, &p.start, &p.goal, &RrtSettings::default(), &mut rng);
+        timings.insert("candidate_plan".to_string(), rrt.plan_time_s);
+        timings.insert("candidate_simplify".to_string(), rrt.simplify_time_s);
+        file.path_length_rad = path_length(&rrt.path);
+        file.waypoints = rrt.path.clone();
+        file.candidate = rrt.path;
+        file.status = snake(&rrt.status);
+        file.timings_s = timings;
+    } else {
         let model_dir = a.model.clone().unwrap_or_else(default_model_dir);
         let model: Box<dyn DistanceModel> = if model_dir.as_os_str() == "oracle" {
             Box::new(OracleDistance::new(robot.clone(), p.sensing.sigma_m()))
@@ -285,39 +291,51 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         let mut poses = robot.new_poses();
         robot.fk(&p.goal, &mut poses)?;
         let goal_pose = *poses.world_from_link(tip);
-        let multi = plan_safe_candidates(
-            &robot,
-            model.as_ref(),
-            &spheres,
-            &p.noise_free,
-            &world,
-            &rrt.path,
-            a.seed,
-            a.candidates,
+        // The candidate (RRT-Connect to the pre-grasp state, or straight to the goal where no
+        // approach is asked for or built) is planned inside.
+        let problem = SafePlanProblem {
+            robot: &robot,
+            model: model.as_ref(),
+            spheres: &spheres,
+            noise_free: &p.noise_free,
+            world: &world,
+            start: &p.start,
+            goal: &p.goal,
             tip,
-            &goal_pose,
-            &settings,
-            &RrtSettings::default(),
-            approach.as_ref(),
-        );
+            goal_pose: &goal_pose,
+        };
+        let rrt_settings = RrtSettings::default();
+        let options = CandidateOptions {
+            first: None,
+            seed: a.seed,
+            max_attempts: a.candidates,
+            rrt: &rrt_settings,
+            approach: approach.as_ref(),
+        };
+        let multi = plan_safe_candidates(&problem, &options, &settings);
         let out = multi.outcome;
-        file.candidate = multi.candidate;
         file.seed = multi.seed;
-        file.approach_m = multi.approach_m;
-        *file.timings_s.entry("candidate_plan".into()).or_insert(0.0) += multi.extra_candidate_time_s;
-        let mut t = out.ccik_step_times_s.clone();
-        t.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));
-        file.ccik_median_s = t.get(t.len() / 2).copied();
-        file.waypoints = out.path.clone();
-        file.risk_bound = Some(out.risk_bound);
-        file.waypoint_risk = out.waypoint_risk.clone();
-        file.status = snake(&out.status);
-        file.final_position_error_m = Some(out.final_position_error_m);
-        file.final_orientation_error_rad = Some(out.final_orientation_error_rad);
-        file.path_length_rad = path_length(&out.path);
-        file.timings_s.insert("model".into(), out.model_time_s);
-        file.timings_s.insert("ccik".into(), out.ccik_time_s);
-        file.timings_s.insert("safe_plan".into(), multi.safe_time_s);
+        file.timings_s.insert("candidate_plan".into(), multi.extra_candidate_time_s);
+        if out.status == SafePlanStatus::NoCandidate {
+            // The path-file contract: a failed candidate search reports RRT-Connect's status.
+            file.status = snake(&multi.candidate_status);
+        } else {
+            file.candidate = multi.candidate;
+            file.approach_m = multi.approach_m;
+            let mut t = out.ccik_step_times_s.clone();
+            t.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));
+            file.ccik_median_s = t.get(t.len() / 2).copied();
+            file.waypoints = out.path.clone();
+            file.risk_bound = Some(out.risk_bound);
+            file.waypoint_risk = out.waypoint_risk.clone();
+            file.status = snake(&out.status);
+            file.final_position_error_m = Some(out.final_position_error_m);
+            file.final_orientation_error_rad = Some(out.final_orientation_error_rad);
+            file.path_length_rad = path_length(&out.path);
+            file.timings_s.insert("model".into(), out.model_time_s);
+            file.timings_s.insert("ccik".into(), out.ccik_time_s);
+            file.timings_s.insert("safe_plan".into(), multi.safe_time_s);
+        }
     }
     file.timings_s.insert("total".into(), t0.elapsed().as_secs_f64());
     let text = serde_json::to_string_pretty(&file)?;

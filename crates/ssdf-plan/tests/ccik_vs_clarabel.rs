@@ -175,3 +175,38 @@ fn screening_keeps_the_bound_honest() {
     assert!(sol.risk >= exact - 1e-15, "reported {} < exact Boole sum {exact}", sol.risk);
     assert!(sol.risk <= prob.budget && sol.screened_risk <= 1e-3 * prob.budget + 1e-18);
 }
+
+/// The working set: instances with a few near pairs and many far ones (tails below the
+/// working-set cut-off at Δq = 0, some of which the step brings closer). The solver iterates on
+/// a subset, yet its optimum must be Clarabel's on the full instance and its risk the Boole
+/// sum over every pair.
+#[test]
+fn working_set_matches_clarabel_on_the_full_problem() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let settings = CcikSettings { screen_fraction: 0.0, ..Default::default() };
+    let (mut compared, mut subset_used, mut rounds_used) = (0, 0, 0);
+    for trial in 0..12 {
+        let mut prob = instance(&mut rng, 6 + trial % 4, 0.1);
+        // Far pairs: x = margin/σ in 28..32 at Δq = 0 (exp(−x) < 1e-12, outside the working
+        // set), ∇μᵀΔq up to 0.28 m in the ±0.1 box, so some come within the cut-off.
+        for _ in 0..150 {
+            let g: Vec<f64> = (0..8).map(|_| rng.gen_range(-0.35..0.35)).collect();
+            prob.pairs.push(RiskPair { margin_m: rng.gen_range(0.56..0.64), sigma_m: 0.02, grad: g });
+        }
+        let ours = solve_ccik(&prob, &settings);
+        assert_eq!(ours.status, CcikStatus::Solved, "trial {trial}");
+        let (status, dq, obj) = clarabel(&prob);
+        assert!(matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved), "trial {trial}: {status:?}");
+        let diff = ours.dq.iter().zip(&dq).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(diff < 1e-5, "trial {trial}: Δq differs by {diff}");
+        assert!((ours.objective - obj).abs() < 1e-7 * (1.0 + obj.abs()), "trial {trial}: {} vs {obj}", ours.objective);
+        let sum = boole_sum(&prob.pairs, prob.bound, &ours.dq);
+        assert!((ours.risk - sum).abs() < 1e-12 && ours.risk <= prob.budget, "trial {trial}");
+        compared += 1;
+        subset_used += usize::from(ours.working_set < prob.pairs.len());
+        rounds_used += usize::from(ours.rounds > 1);
+    }
+    assert_eq!(compared, 12);
+    assert!(subset_used >= 6, "the working set excluded pairs in only {subset_used} of 12 trials");
+    assert!(rounds_used >= 1, "no trial needed a second round: the test does not exercise it");
+}

@@ -136,21 +136,25 @@ fn approach_candidate_reaches_a_grasp_between_objects() {
     let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
     let rrt = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
     let approach = ssdf_plan::ApproachSettings::default();
-    let multi = ssdf_plan::plan_safe_candidates(
-        &robot,
-        &oracle,
-        &spheres,
-        &p.noise_free,
-        &world,
-        &cand,
-        0,
-        1,
+    let problem = ssdf_plan::SafePlanProblem {
+        robot: &robot,
+        model: &oracle,
+        spheres: &spheres,
+        noise_free: &p.noise_free,
+        world: &world,
+        start: &p.start,
+        goal: &p.goal,
         tip,
-        &goal_pose,
-        &s,
-        &rrt,
-        Some(&approach),
-    );
+        goal_pose: &goal_pose,
+    };
+    let options = ssdf_plan::CandidateOptions {
+        first: Some(&cand),
+        seed: 0,
+        max_attempts: 1,
+        rrt: &rrt,
+        approach: Some(&approach),
+    };
+    let multi = ssdf_plan::plan_safe_candidates(&problem, &options, &s);
     let out = &multi.outcome;
     let c = &multi.candidate;
     assert_eq!(c.last().unwrap(), &p.goal);

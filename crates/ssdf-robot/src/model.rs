@@ -97,6 +97,10 @@ pub struct LinkPoses {
     world_from_link: Vec<Isometry3<f64>>,
     joint_origin_in_world: Vec<Point3<f64>>,
     joint_axis_in_world: Vec<Vector3<f64>>,
+    /// Per link, its shapes' bounding-sphere centres in the world (filled by FK).
+    shape_centres_in_world: Vec<Vec<Point3<f64>>>,
+    /// Per link, a sphere (world centre, radius m) enclosing all its shapes' bounding spheres.
+    link_bounds_in_world: Vec<(Point3<f64>, f64)>,
 }
 
 impl LinkPoses {
@@ -109,6 +113,20 @@ impl LinkPoses {
     /// All link poses, indexed like [`RobotModel::links`].
     pub fn all(&self) -> &[Isometry3<f64>] {
         &self.world_from_link
+    }
+
+    /// The bounding-sphere centres of link `link`'s shapes in the world (same order as
+    /// [`Link::shapes`]; their radii are the shapes' `bounding_radius_m`).
+    #[inline]
+    pub fn shape_centres_in_world(&self, link: usize) -> &[Point3<f64>] {
+        &self.shape_centres_in_world[link]
+    }
+
+    /// A sphere (world centre, radius in m) enclosing every shape of link `link` (radius 0 for
+    /// a link without shapes).
+    #[inline]
+    pub fn link_bound_in_world(&self, link: usize) -> (Point3<f64>, f64) {
+        self.link_bounds_in_world[link]
     }
 }
 
@@ -463,6 +481,8 @@ impl RobotModel {
             world_from_link: vec![Isometry3::identity(); self.links.len()],
             joint_origin_in_world: vec![Point3::origin(); self.joints.len()],
             joint_axis_in_world: vec![Vector3::zeros(); self.joints.len()],
+            shape_centres_in_world: self.links.iter().map(|l| vec![Point3::origin(); l.shapes.len()]).collect(),
+            link_bounds_in_world: vec![(Point3::origin(), 0.0); self.links.len()],
         }
     }
 
@@ -526,7 +546,10 @@ impl RobotModel {
     #[inline]
     pub fn fk_unchecked(&self, q: &[f64], poses: &mut LinkPoses) {
         debug_assert_eq!(q.len(), self.group.len());
-        if poses.world_from_link.len() != self.links.len() || poses.joint_axis_in_world.len() != self.joints.len() {
+        if poses.world_from_link.len() != self.links.len()
+            || poses.joint_axis_in_world.len() != self.joints.len()
+            || poses.shape_centres_in_world.iter().zip(&self.links).any(|(c, l)| c.len() != l.shapes.len())
+        {
             *poses = self.new_poses();
         }
         poses.world_from_link[self.root] = Isometry3::identity();
@@ -539,6 +562,26 @@ impl RobotModel {
             poses.joint_origin_in_world[ji] = Point3::from(world_from_joint.translation.vector);
             poses.joint_axis_in_world[ji] = world_from_joint.rotation * j.axis.into_inner();
             poses.world_from_link[j.child] = world_from_joint * j.motion(value);
+        }
+        for (l, link) in self.links.iter().enumerate() {
+            let w = &poses.world_from_link[l];
+            let centres = &mut poses.shape_centres_in_world[l];
+            let mut sum = Vector3::zeros();
+            for (c, shape) in centres.iter_mut().zip(&link.shapes) {
+                *c = w * shape.bounding_centre_in_link;
+                sum += c.coords;
+            }
+            if centres.is_empty() {
+                poses.link_bounds_in_world[l] = (Point3::from(w.translation.vector), 0.0);
+                continue;
+            }
+            let centre = Point3::from(sum / centres.len() as f64);
+            let radius = centres
+                .iter()
+                .zip(&link.shapes)
+                .map(|(c, sh)| (c - centre).norm() + sh.bounding_radius_m)
+                .fold(0.0, f64::max);
+            poses.link_bounds_in_world[l] = (centre, radius);
         }
     }
 
@@ -611,10 +654,20 @@ impl RobotModel {
     /// True if the two links' geometries intersect (touching counts) at `poses`.
     pub fn links_intersect(&self, poses: &LinkPoses, a: usize, b: usize) -> bool {
         let (wa, wb) = (&poses.world_from_link[a], &poses.world_from_link[b]);
-        for sa in &self.links[a].shapes {
-            let ca = wa * sa.bounding_centre_in_link;
-            for sb in &self.links[b].shapes {
-                let cb = wb * sb.bounding_centre_in_link;
+        let (bound_a, bound_b) = (poses.link_bounds_in_world[a], poses.link_bounds_in_world[b]);
+        let outer = bound_a.1 + bound_b.1;
+        if (bound_a.0 - bound_b.0).norm_squared() > outer * outer {
+            return false;
+        }
+        let (shapes_a, shapes_b) = (&self.links[a].shapes, &self.links[b].shapes);
+        let (cas, cbs) = (&poses.shape_centres_in_world[a], &poses.shape_centres_in_world[b]);
+        for (sa, &ca) in shapes_a.iter().zip(cas) {
+            // Most of a's shapes are rejected against b's enclosing sphere at once.
+            let outer = sa.bounding_radius_m + bound_b.1;
+            if (ca - bound_b.0).norm_squared() > outer * outer {
+                continue;
+            }
+            for (sb, &cb) in shapes_b.iter().zip(cbs) {
                 let reach = sa.bounding_radius_m + sb.bounding_radius_m;
                 if (ca - cb).norm_squared() > reach * reach {
                     continue;

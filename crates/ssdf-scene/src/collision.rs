@@ -202,12 +202,21 @@ impl CollisionWorld {
 
     /// The first contact found at `poses`, or `None` if the state is collision-free.
     pub fn first_contact(&self, robot: &RobotModel, poses: &LinkPoses) -> Option<Contact> {
+        let mut near = vec![false; self.obstacles.len()];
         for (l, link) in robot.links().iter().enumerate() {
             let w = poses.world_from_link(l);
-            for shape in &link.shapes {
-                let (bc, br) = shape.bounding_sphere_in_link();
-                let bc = w * bc;
+            // Obstacles that the link's enclosing sphere reaches (one distance per link and
+            // obstacle; its shapes are tested only against those).
+            let (lc, lr) = poses.link_bound_in_world(l);
+            for (flag, o) in near.iter_mut().zip(&self.obstacles) {
+                *flag = o.obstacle.signed_distance(&lc) <= lr;
+            }
+            for (shape, &bc) in link.shapes.iter().zip(poses.shape_centres_in_world(l)) {
+                let br = shape.bounding_sphere_in_link().1;
                 for (oi, o) in self.obstacles.iter().enumerate() {
+                    if !near[oi] {
+                        continue;
+                    }
                     let reach = br + o.bound_r;
                     if (bc - Point3::from(o.world_from_obstacle.translation.vector)).norm_squared() > reach * reach {
                         continue;
