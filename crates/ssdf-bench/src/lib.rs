@@ -57,8 +57,9 @@ pub struct BenchSettings {
     /// How the proposed planner adds up waypoint risks.
     #[serde(default = "boole")]
     pub risk_accounting: RiskAccounting,
-    /// Alg. 1 attempts per problem: the 0 % candidate, then fresh RRT-Connect candidates with
-    /// seeds seed + 1, … until one is solved (1 = the paper's single candidate).
+    /// Alg. 1 attempts per problem (see `ssdf_plan::plan_safe_candidates`: attempt k plans
+    /// with seed + k and the approach length scaled by 1, 1.5, 0.6, …) until one is solved
+    /// (1 = the paper's single candidate; a settings file without the field means 1).
     #[serde(default = "one")]
     pub candidates: usize,
     /// Length of the straight approach that ends the proposed planner's candidates (m; 0 =
@@ -89,7 +90,7 @@ impl Default for BenchSettings {
             proposed: true,
             model_margin_m: 0.02,
             risk_accounting: RiskAccounting::Boole,
-            candidates: 1,
+            candidates: 6,
             approach_m: approach_default(),
         }
     }

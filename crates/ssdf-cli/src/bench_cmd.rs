@@ -65,9 +65,10 @@ pub struct BenchArgs {
     /// boole with a network; chain: Hunter's bound; boole: the paper's sum).
     #[arg(long, value_enum, default_value_t = crate::plan_cmd::AccountingArg::Auto)]
     risk_accounting: crate::plan_cmd::AccountingArg,
-    /// Alg. 1 attempts per problem for the proposed planner: the 0 % candidate, then fresh
-    /// RRT-Connect candidates (seeds seed + 1, …) until one is solved.
-    #[arg(long, default_value_t = 1)]
+    /// Alg. 1 attempts for the proposed planner, until one is solved: attempt k plans a fresh
+    /// RRT-Connect candidate (seed + k) ending with the straight approach at 1, 1.5, 0.6 × the
+    /// `--approach` length (repeating).
+    #[arg(long, default_value_t = crate::plan_cmd::CANDIDATES_DEFAULT)]
     candidates: usize,
     /// The proposed planner's candidates end with a straight approach of this length (m) along
     /// the tip's +x axis in the goal's orientation; 0 = RRT-Connect straight to the goal.

@@ -39,7 +39,8 @@ pub struct DemoArgs {
     /// Path risk budget Δ of the proposed planner.
     #[arg(long, default_value_t = 0.1)]
     risk: f64,
-    /// Stochastic SDF model folder (default: the shipped models/fetch).
+    /// Stochastic SDF model folder (default: the shipped models/fetch), or `oracle` (exact robot
+    /// geometry, σ = 2 cm: the planner with a perfect model).
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
 }
@@ -85,7 +86,7 @@ fn tip_trace(robot: &RobotModel, states: &[Vec<f64>]) -> Vec<[f64; 3]> {
 /// true margin of the same pair. Subsampled to at most `max` states.
 fn nearest_margins(
     robot: &RobotModel,
-    model: &NeuralSdf,
+    model: &dyn DistanceModel,
     p: &Problem,
     states: &[Vec<f64>],
     max: usize,
@@ -130,8 +131,13 @@ pub fn run(a: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
     let robot = RobotModel::fetch();
     let model_dir = a.model.clone().unwrap_or_else(default_model_dir);
-    let model = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
-    let model = model.for_robot(&robot)?;
+    let model: Box<dyn DistanceModel> = if model_dir.as_os_str() == "oracle" {
+        // The generated problems sense with σ = 2 cm.
+        Box::new(ssdf_plan::OracleDistance::new(robot.clone(), 0.02))
+    } else {
+        let m = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
+        Box::new(m.for_robot(&robot)?)
+    };
 
     // 1. The problem.
     let t0 = Instant::now();
@@ -259,7 +265,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         if pl.states.len() < 2 {
             continue;
         }
-        let m = nearest_margins(&robot, &model, &p, &pl.states, 150)?;
+        let m = nearest_margins(&robot, model.as_ref(), &p, &pl.states, 150)?;
         let cm = |v: f64| 100.0 * v;
         panels.push(Panel {
             title: format!("{}: nearest link–sphere margin (network μ ± σ vs true)", shorts[k]),

@@ -113,9 +113,10 @@ pub struct PlanArgs {
     /// Seed of the candidate planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Alg. 1 attempts for the proposed method: the candidate, then fresh RRT-Connect
-    /// candidates with seeds seed + 1, … until one is solved.
-    #[arg(long, default_value_t = 1)]
+    /// Alg. 1 attempts for the proposed planner, until one is solved: attempt k plans a fresh
+    /// RRT-Connect candidate (seed + k) ending with the straight approach at 1, 1.5, 0.6 × the
+    /// `--approach` length (repeating).
+    #[arg(long, default_value_t = CANDIDATES_DEFAULT)]
     candidates: usize,
     /// Proposed method: the candidate ends with a straight approach of this length (m) along
     /// the tip's +x axis in the goal's orientation (RRT-Connect plans to the pre-grasp pose);
@@ -186,7 +187,7 @@ impl PlanArgs {
             goal_risk_weight: None,
             model_margin: None,
             seed,
-            candidates: 1,
+            candidates: CANDIDATES_DEFAULT,
             approach: APPROACH_DEFAULT_M,
             out,
             json: false,
@@ -198,10 +199,15 @@ fn snake<T: Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|x| x.as_str().map(str::to_string)).unwrap_or_default()
 }
 
-/// Runs `ssdf plan` and returns the path file (also written to --out).
 /// Default of `--approach` (m) on `plan` and `bench`.
 pub const APPROACH_DEFAULT_M: f64 = ssdf_plan::approach::DEFAULT_DISTANCE_M;
 
+/// Default Alg. 1 attempts of the proposed planner. Measured with exact geometry on the paper
+/// set (docs/RESULTS.md): 1 attempt solved 29 of 50, 3 solved 36, 6 solved 41, 10 solved 42;
+/// the median planning time stays ~0.7 s (the extra attempts run only where the first fails).
+pub const CANDIDATES_DEFAULT: usize = 6;
+
+/// Runs `ssdf plan` and returns the path file (also written to --out).
 pub fn run(a: PlanArgs) -> Result<PathFile> {
     if !(a.risk.is_finite() && a.risk > 0.0 && a.risk < 1.0) {
         bail!("--risk must be in (0, 1), got {}", a.risk);

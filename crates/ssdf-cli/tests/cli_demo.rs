@@ -133,3 +133,24 @@ fn demo_rejects_bad_arguments() {
     fails_with(&ssdf(&["demo", "--samples", "0", "--out", "/tmp/ssdf-demo-bad"]), "--samples");
     fails_with(&ssdf(&["demo", "--model", "/nonexistent/model", "--out", "/tmp/ssdf-demo-bad"]), "--model");
 }
+
+/// `ssdf demo --model oracle`: the planner with exact distances must solve the built-in problem
+/// and its Monte-Carlo risk (the demo's own independent estimate) must stay within the bound
+/// while the uncertainty-unaware path's is far above it.
+#[test]
+fn demo_with_the_oracle_solves_within_its_bound() {
+    let dir = std::env::temp_dir().join(format!("ssdf-demo-oracle-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    ok(&ssdf(&["demo", "--model", "oracle", "--samples", "4000", "--out", dir.to_str().unwrap()]));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let rows = summary.as_array().unwrap();
+    let proposed = rows.iter().find(|r| r["method"] == "proposed").unwrap();
+    let unaware = rows.iter().find(|r| r["method"] == "unaware").unwrap();
+    assert_eq!(proposed["status"], "solved", "{proposed}");
+    let bound = proposed["risk_bound"].as_f64().unwrap();
+    assert!(bound <= 0.1 + 1e-12, "{proposed}");
+    assert!(proposed["ci95"][0].as_f64().unwrap() <= bound, "MC risk above the bound: {proposed}");
+    assert!(unaware["ci95"][0].as_f64().unwrap() > bound, "{unaware}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

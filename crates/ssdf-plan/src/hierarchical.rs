@@ -656,6 +656,8 @@ pub fn plan_safe(
     let limited: Vec<bool> = robot.group().iter().map(|&j| robot.joints()[j].limits.is_some()).collect();
     let mut poses = robot.new_poses();
     let mut target_poses = robot.new_poses();
+    let deterministic = ssdf_scene::CollisionWorld::new(noise_free, &[], 0.0);
+    let mut check_poses = robot.new_poses();
     let mut jac = Matrix6xX::zeros(n);
     let mut q = way[0].clone();
     let mut path = vec![q.clone()];
@@ -779,6 +781,19 @@ pub fn plan_safe(
             .enumerate()
             .map(|(k, (a, d))| if limited[k] { (a + d).clamp(bounds[k].0, bounds[k].1) } else { a + d })
             .collect();
+        // The deterministic rows hold to first order only: a step whose segment touches a
+        // noise-free obstacle or the robot itself (at the collision checker's resolution) is
+        // retried with half the trust box, like one that breaks the budget.
+        if !deterministic.motion_valid(robot, &q, &q_new, &mut check_poses) {
+            if retries >= MAX_RETRIES {
+                status = SafePlanStatus::Infeasible;
+                failed_step = Some(i);
+                break;
+            }
+            retries += 1;
+            shrink *= 0.5;
+            continue;
+        }
         robot.fk_unchecked(&q_new, &mut poses);
         let ev = planner.evaluate(&q_new, &poses);
         pairs_total += ev.pairs.len();
@@ -865,6 +880,15 @@ pub struct CandidateOptions<'a> {
     pub approach: Option<&'a crate::ApproachSettings>,
 }
 
+/// Approach lengths of successive attempts of [`plan_safe_candidates`], as multiples of the
+/// asked length (then repeated, with fresh seeds). Measured with exact geometry on the paper
+/// set, one attempt each (`docs/RESULTS.md`): 0.12 m solved 18, 0.2 m 29, 0.3 m 25 of 50 —
+/// different problems: their union solved 38.
+pub const ATTEMPT_APPROACH_SCALES: [f64; 3] = [1.0, 1.5, 0.6];
+
+/// An approach's states (pre-grasp first, goal last) and its tip travel (m).
+type ApproachLine = (Vec<Vec<f64>>, f64);
+
 /// Result of [`plan_safe_candidates`].
 #[derive(Clone, Debug)]
 pub struct CandidatesOutcome {
@@ -894,9 +918,9 @@ pub struct CandidatesOutcome {
 /// Alg. 1 is local: a candidate whose approach to the goal is risky fails where another
 /// route may not. With `approach`, every attempt's candidate (the first included, planned
 /// with `seed`) is RRT-Connect to the pre-grasp state followed by the straight approach of
-/// [`crate::approach`]; a candidate straight to the goal (`first`, or planned here with
-/// `seed`) is used only where the approach cannot be built or the first attempt finds no
-/// route to the pre-grasp state.
+/// [`crate::approach`], attempt k with the length scaled by [`ATTEMPT_APPROACH_SCALES`]`[k % 3]`;
+/// a candidate straight to the goal (`first`, or planned here with `seed`) is used only where
+/// the approach cannot be built or the first attempt finds no route to the pre-grasp state.
 pub fn plan_safe_candidates(
     p: &SafePlanProblem,
     c: &CandidateOptions,
@@ -908,11 +932,9 @@ pub fn plan_safe_candidates(
     let mut extra = 0.0;
     let mut safe = 0.0;
     let mut last_status = crate::RrtStatus::Solved;
-    // The approach states are the same for every attempt (the goal fixes them).
-    let t_approach = Instant::now();
-    let states = c.approach.and_then(|a| crate::approach_states(robot, world, tip, goal, goal_pose, a));
-    extra += t_approach.elapsed().as_secs_f64();
-    let approach_m = states.as_ref().map(|st| crate::approach::tip_travel_m(robot, tip, st));
+    // The approach states of each length in the schedule (the goal fixes them), built on
+    // first use: Some(None) = tried, could not be built.
+    let mut approaches: Vec<Option<Option<ApproachLine>>> = vec![None; ATTEMPT_APPROACH_SCALES.len()];
     // The candidate straight to the goal with `seed`: passed in, or planned on first need.
     let straight = |extra: &mut f64| -> (Option<Vec<Vec<f64>>>, crate::RrtStatus) {
         if let Some(f) = c.first {
@@ -925,29 +947,46 @@ pub fn plan_safe_candidates(
     };
     for k in 0..c.max_attempts.max(1) {
         let s = c.seed + k as u64;
-        let (cand, used) = if k == 0 && states.is_none() {
+        let slot = k % ATTEMPT_APPROACH_SCALES.len();
+        let states = match c.approach {
+            None => None,
+            Some(a) => approaches[slot]
+                .get_or_insert_with(|| {
+                    let t = Instant::now();
+                    let a = crate::ApproachSettings {
+                        distance_m: a.distance_m * ATTEMPT_APPROACH_SCALES[slot],
+                        ..a.clone()
+                    };
+                    let st = crate::approach_states(robot, world, tip, goal, goal_pose, &a)
+                        .map(|st| (st.clone(), crate::approach::tip_travel_m(robot, tip, &st)));
+                    extra += t.elapsed().as_secs_f64();
+                    st
+                })
+                .clone(),
+        };
+        let (cand, approach_m) = if k == 0 && states.is_none() {
             let (path, status) = straight(&mut extra);
             last_status = status;
             match path {
-                Some(path) => (path, false),
+                Some(path) => (path, None),
                 None => continue,
             }
         } else {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
             let out = match &states {
-                Some(st) => crate::approach::plan_to_approach(robot, world, start, st, c.rrt, &mut rng),
+                Some((st, _)) => crate::approach::plan_to_approach(robot, world, start, st, c.rrt, &mut rng),
                 None => crate::rrt_connect(robot, world, start, goal, c.rrt, &mut rng),
             };
             extra += out.plan_time_s + out.simplify_time_s;
             last_status = out.status;
             match (out.status == crate::RrtStatus::Solved, &states) {
-                (true, st) => (out.path, st.is_some()),
+                (true, st) => (out.path, st.as_ref().map(|(_, m)| *m)),
                 // No route to the pre-grasp state: the first attempt tries the plain candidate.
                 (false, _) if k == 0 => {
                     let (path, status) = straight(&mut extra);
                     last_status = status;
                     match path {
-                        Some(path) => (path, false),
+                        Some(path) => (path, None),
                         None => continue,
                     }
                 }
@@ -964,7 +1003,7 @@ pub fn plan_safe_candidates(
                 candidate: cand,
                 candidate_status: crate::RrtStatus::Solved,
                 seed: s,
-                approach_m: if used { approach_m } else { None },
+                approach_m,
                 attempts: 0,
                 extra_candidate_time_s: 0.0,
                 safe_time_s: 0.0,

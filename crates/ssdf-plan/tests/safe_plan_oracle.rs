@@ -171,3 +171,23 @@ fn approach_candidate_reaches_a_grasp_between_objects() {
     eprintln!("approach: {} waypoints, bound {:.4}, MC {:.4} {:?}", out.path.len(), out.risk_bound, mc.risk, mc.ci95);
     assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the bound {}", mc, out.risk_bound);
 }
+
+/// Problem 32 (all objects, exact geometry, chain accounting): a long candidate (8 waypoints,
+/// 14 rad) that swings the hand low over the table. Its linearised table rows once let a
+/// 0.15 rad step put a finger through the table (Monte-Carlo risk 1 against a bound of 4e-4);
+/// every returned path must be free of the noise-free obstacles and of itself, and its
+/// Monte-Carlo risk within its bound, whether or not it reaches the goal.
+#[test]
+fn steps_never_cross_the_table() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(32, |_| true);
+    let s = SafePlanSettings {
+        model_margin_m: 0.0,
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        ..Default::default()
+    };
+    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    assert!(out.path.len() > 20, "the plan must get going: {:?}", out.status);
+    assert_deterministically_valid(&robot, &p, &out.path);
+    let mc = mc(&robot, &p, &out.path, 5000);
+    assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the bound {}", mc, out.risk_bound);
+}
