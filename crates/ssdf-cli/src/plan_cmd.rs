@@ -148,7 +148,10 @@ pub struct PathFile {
     pub candidate: Vec<Vec<f64>>,
     /// solved | no_solution | timeout | invalid_endpoints | infeasible | goal_not_reached.
     pub status: String,
-    /// Timings per phase (s).
+    /// Timings per phase (s): `candidate_plan` (RRT-Connect; for `proposed` also the approach
+    /// and every attempt's candidate), `candidate_simplify` (inflated only: its share of the
+    /// RRT-Connect time), `safe_plan` (Alg. 1 over all attempts), `model`, `ccik` (those of the
+    /// kept attempt), `total` (wall).
     pub timings_s: BTreeMap<String, f64>,
     /// Method and settings.
     pub method: String,
