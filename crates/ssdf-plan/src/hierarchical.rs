@@ -783,35 +783,32 @@ pub fn plan_safe(
             .collect();
         // The deterministic rows hold to first order only: a step whose segment touches a
         // noise-free obstacle or the robot itself (at the collision checker's resolution) is
-        // retried with half the trust box, like one that breaks the budget.
-        if !deterministic.motion_valid(robot, &q, &q_new, &mut check_poses) {
-            if retries >= MAX_RETRIES {
-                status = SafePlanStatus::Infeasible;
-                failed_step = Some(i);
-                break;
+        // retried with half the trust box, like one whose new waypoint breaks the budget.
+        let accepted = deterministic.motion_valid(robot, &q, &q_new, &mut check_poses) && {
+            robot.fk_unchecked(&q_new, &mut poses);
+            let ev = planner.evaluate(&q_new, &poses);
+            pairs_total += ev.pairs.len();
+            // Provisional: the step's linearised bound; settled on the fresh evaluation.
+            waypoint_risk.push(sol.risk + cur.culled_mass);
+            spent += sol.risk + cur.culled_mass;
+            let before = spent - waypoint_risk[waypoint_risk.len() - 1];
+            if ledger.settle(&ev, &mut waypoint_risk, &mut spent) {
+                q = q_new;
+                path.push(q.clone());
+                cur = ev;
+                true
+            } else {
+                // The new waypoint's fresh bound breaks the budget: drop it, so the path keeps
+                // its bound within Δ.
+                waypoint_risk.pop();
+                spent = before;
+                false
             }
-            retries += 1;
-            shrink *= 0.5;
-            continue;
-        }
-        robot.fk_unchecked(&q_new, &mut poses);
-        let ev = planner.evaluate(&q_new, &poses);
-        pairs_total += ev.pairs.len();
-        // Provisional: the step's linearised bound; settled on the fresh evaluation.
-        waypoint_risk.push(sol.risk + cur.culled_mass);
-        spent += sol.risk + cur.culled_mass;
-        let before = spent - waypoint_risk[waypoint_risk.len() - 1];
-        if ledger.settle(&ev, &mut waypoint_risk, &mut spent) {
-            q = q_new;
-            path.push(q.clone());
-            cur = ev;
+        };
+        if accepted {
             shrink = 1.0;
             retries = 0;
         } else {
-            // The new waypoint's fresh bound breaks the budget: drop it, so the path keeps
-            // its bound within Δ, and retry with a smaller allowance.
-            waypoint_risk.pop();
-            spent = before;
             if retries >= MAX_RETRIES {
                 status = SafePlanStatus::Infeasible;
                 failed_step = Some(i);
