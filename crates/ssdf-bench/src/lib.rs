@@ -16,8 +16,8 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use ssdf_model::DistanceModel;
 use ssdf_plan::{
-    path_length, plan_safe_candidates, rrt_connect, CandidateOptions, RiskAccounting, RrtSettings, RrtStatus,
-    SafePlanProblem, SafePlanSettings, SafePlanStatus,
+    path_length, plan_safe_candidates, rrt_connect, CandidateOptions, PlanDirection, RiskAccounting, RrtSettings,
+    RrtStatus, SafePlanProblem, SafePlanSettings, SafePlanStatus,
 };
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
@@ -66,6 +66,14 @@ pub struct BenchSettings {
     /// RRT-Connect straight to the goal), see `ssdf_plan::approach`.
     #[serde(default = "approach_default")]
     pub approach_m: f64,
+    /// Which end of each candidate the proposed planner starts from (a settings file without
+    /// the field means forward, Alg. 1 as written).
+    #[serde(default = "forward")]
+    pub direction: PlanDirection,
+}
+
+fn forward() -> PlanDirection {
+    PlanDirection::Forward
 }
 
 fn one() -> usize {
@@ -92,6 +100,7 @@ impl Default for BenchSettings {
             risk_accounting: RiskAccounting::Boole,
             candidates: 6,
             approach_m: approach_default(),
+            direction: PlanDirection::Both,
         }
     }
 }
@@ -135,9 +144,13 @@ pub struct Row {
     /// baselines (their paths end at the goal configuration).
     pub goal_error_m: f64,
     /// Proposed: tip travel of the straight approach that ends its candidate (m); NaN when the
-    /// candidate goes straight to the goal, and for the baselines. (Last CSV column.)
+    /// candidate goes straight to the goal, and for the baselines.
     #[serde(default = "nan")]
     pub approach_m: f64,
+    /// Proposed: the kept Alg. 1 run started from the goal (`PlanDirection`); false for the
+    /// baselines. (Last CSV column.)
+    #[serde(default)]
+    pub reversed: bool,
 }
 
 fn nan() -> f64 {
@@ -205,6 +218,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             seed: s.seed,
             goal_error_m: f64::NAN,
             approach_m: f64::NAN,
+            reversed: false,
         });
     }
     if let (true, Some(model)) = (s.proposed, model) {
@@ -226,6 +240,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             seed: s.seed,
             goal_error_m: f64::NAN,
             approach_m: f64::NAN,
+            reversed: false,
         };
         if let Some(tip) = robot.tip_link() {
             let mut poses = robot.new_poses();
@@ -235,6 +250,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
                 risk_budget: s.risk_budget,
                 model_margin_m: s.model_margin_m,
                 risk_accounting: s.risk_accounting,
+                direction: s.direction,
                 ..Default::default()
             };
             let world0 = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
@@ -281,6 +297,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.risk_bound = out.risk_bound;
             row.goal_error_m = out.final_position_error_m;
             row.approach_m = multi.approach_m.unwrap_or(f64::NAN);
+            row.reversed = out.reversed;
             row.seed = multi.seed;
             row.time_safe_s = multi.safe_time_s;
             row.time_total_s = row.time_candidate_s + multi.safe_time_s;
@@ -320,11 +337,11 @@ pub const PAPER_TABLE: [(&str, &str); 5] = [
 /// Writes raw.csv, summary.md, risk_cdf.png and calibration.png into `dir`.
 pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), BenchError> {
     let werr = |p: &Path, e: String| BenchError::Write { path: p.display().to_string(), message: e };
-    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m\n");
+    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m,reversed\n");
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6}",
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6},{}",
             r.problem,
             r.method,
             r.status,
@@ -341,7 +358,8 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
             r.time_total_s,
             r.seed,
             r.goal_error_m,
-            r.approach_m
+            r.approach_m,
+            r.reversed
         );
     }
     let p = dir.join("raw.csv");
@@ -404,6 +422,13 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
                 prop.iter().filter(|r| r.approach_m.is_finite() && r.success).count()
             );
         }
+        let reversed = prop.iter().filter(|r| r.reversed).count();
+        let _ = writeln!(
+            md,
+            "Kept runs planned from the goal back: {reversed} of {} (solved among them: {}).",
+            prop.len(),
+            prop.iter().filter(|r| r.reversed && r.success).count()
+        );
         // Unsolved runs still return the path up to where they stopped: how far, and how safe.
         let partial: Vec<&&Row> = prop.iter().filter(|r| !r.success && r.mc_risk.is_finite()).collect();
         if !partial.is_empty() {

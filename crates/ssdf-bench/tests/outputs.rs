@@ -20,6 +20,7 @@ fn row(problem: &str, method: &str, success: bool, risk: f64, bound: f64, goal_e
         seed: 7,
         goal_error_m,
         approach_m: if method == "proposed" && problem != "c" { 0.2 } else { f64::NAN },
+        reversed: method == "proposed" && problem != "b",
     }
 }
 
@@ -48,14 +49,19 @@ fn summary_and_csv_hold_the_rows_statistics() {
     assert!(md.contains("on 1 of 2."), "{md}");
     // Approach on a and b (0.2 m each), solved among them: a.
     assert!(md.contains("straight approach: 2 of 3 (mean tip travel 0.200 m; solved among them: 1)"), "{md}");
+    // Reversed: a (solved) and c.
+    assert!(md.contains("planned from the goal back: 2 of 3 (solved among them: 1)."), "{md}");
     let csv = std::fs::read_to_string(dir.join("raw.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 1 + rows.len());
     assert!(
-        lines[0].starts_with("problem,method,status,success,") && lines[0].ends_with(",seed,goal_error_m,approach_m")
+        lines[0].starts_with("problem,method,status,success,")
+            && lines[0].ends_with(",seed,goal_error_m,approach_m,reversed")
     );
     let c = lines.iter().find(|l| l.starts_with("c,proposed,")).expect("row c/proposed");
-    assert!(c.starts_with("c,proposed,infeasible,false,") && c.ends_with(",7,0.100000,NaN"), "{c}");
+    assert!(c.starts_with("c,proposed,infeasible,false,") && c.ends_with(",7,0.100000,NaN,true"), "{c}");
+    let b = lines.iter().find(|l| l.starts_with("b,proposed,")).expect("row b/proposed");
+    assert!(b.ends_with(",0.200000,false"), "{b}");
     for f in ["risk_cdf.png", "calibration.png"] {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
     }

@@ -65,6 +65,10 @@ pub struct BenchArgs {
     /// boole with a network; chain: Hunter's bound; boole: the paper's sum).
     #[arg(long, value_enum, default_value_t = crate::plan_cmd::AccountingArg::Auto)]
     risk_accounting: crate::plan_cmd::AccountingArg,
+    /// Which end of each candidate the proposed planner starts from (both: from the goal back,
+    /// then from the start where that fails; see `ssdf plan --direction`).
+    #[arg(long, value_enum, default_value_t = crate::plan_cmd::DirectionArg::Both)]
+    direction: crate::plan_cmd::DirectionArg,
     /// Alg. 1 attempts for the proposed planner, until one is solved: attempt k plans a fresh
     /// RRT-Connect candidate (seed + k) ending with the straight approach at 1, 1.5, 0.6 × the
     /// `--approach` length (repeating).
@@ -129,6 +133,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(std::path::Path::new("oracle"))),
         candidates: a.candidates,
         approach_m: a.approach,
+        direction: a.direction.setting(),
     };
     if !(settings.approach_m.is_finite() && settings.approach_m >= 0.0) {
         bail!("--approach must be ≥ 0 (m), got {}", settings.approach_m);

@@ -62,6 +62,28 @@ impl AccountingArg {
     }
 }
 
+/// Which end Alg. 1 starts from (see `ssdf_plan::PlanDirection`).
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum DirectionArg {
+    /// From the goal back to the start, then (if that fails) from the start, on each candidate.
+    Both,
+    /// From the goal configuration back along the candidate to the start configuration.
+    Reverse,
+    /// From the start along the candidate onto the goal pose (Alg. 1 as written).
+    Forward,
+}
+
+impl DirectionArg {
+    /// The planner's setting.
+    pub fn setting(self) -> ssdf_plan::PlanDirection {
+        match self {
+            DirectionArg::Both => ssdf_plan::PlanDirection::Both,
+            DirectionArg::Reverse => ssdf_plan::PlanDirection::Reverse,
+            DirectionArg::Forward => ssdf_plan::PlanDirection::Forward,
+        }
+    }
+}
+
 /// Arguments of `ssdf plan`.
 ///
 /// Example: ssdf plan --problem p.json --out path.json
@@ -94,6 +116,11 @@ pub struct PlanArgs {
     /// How the waypoints' risks add up to the path bound.
     #[arg(long, value_enum, default_value_t = AccountingArg::Auto)]
     risk_accounting: AccountingArg,
+    /// Which end of each candidate Alg. 1 starts from: `both` = from the goal back to the
+    /// start and, where that fails, from the start (measured with exact geometry on the paper
+    /// set: forward 41 of 50 solved, both 49; docs/RESULTS.md).
+    #[arg(long, value_enum, default_value_t = DirectionArg::Both)]
+    direction: DirectionArg,
     /// Waypoint spacing of the densified candidate (rad).
     #[arg(long)]
     spacing: Option<f64>,
@@ -106,6 +133,10 @@ pub struct PlanArgs {
     /// Weight h while the tip is driven onto the goal pose after the candidate's end.
     #[arg(long)]
     goal_risk_weight: Option<f64>,
+    /// Weight (per rad²) of the pull towards the candidate's configurations while following it
+    /// (default 30; 0 = the paper's tip-pose tracking only).
+    #[arg(long)]
+    candidate_weight: Option<f64>,
     /// Margin (m) subtracted from the network's distances: its own error near contact (default
     /// 0.02; 0 = the paper's formulation).
     #[arg(long)]
@@ -170,6 +201,11 @@ pub struct PathFile {
     /// Proposed: tip travel (m) of the straight approach that ends the candidate, null when the
     /// candidate goes straight to the goal.
     pub approach_m: Option<f64>,
+    /// Proposed: whether the kept run of Alg. 1 started from the goal (`--direction`). A solved
+    /// path always runs start → goal; an unsolved reversed one ends at the goal configuration
+    /// and does not begin at the start (its final errors are then its first waypoint's from
+    /// the start's tip pose).
+    pub reversed: Option<bool>,
 }
 
 impl PlanArgs {
@@ -184,10 +220,12 @@ impl PlanArgs {
             candidate_inflation: 0.0,
             risk_bound: BoundArg::Exact,
             risk_accounting: AccountingArg::Auto,
+            direction: DirectionArg::Both,
             spacing: None,
             trust_region: None,
             risk_weight: None,
             goal_risk_weight: None,
+            candidate_weight: None,
             model_margin: None,
             seed,
             candidates: CANDIDATES_DEFAULT,
@@ -226,7 +264,9 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         trust_region: a.trust_region.unwrap_or(d.trust_region),
         risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
+        candidate_weight: a.candidate_weight.unwrap_or(d.candidate_weight),
         risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(Path::new("oracle"))),
+        direction: a.direction.setting(),
         // The oracle's distances are exact: no model-error margin unless asked for.
         model_margin_m: a.model_margin.unwrap_or(if a.model.as_deref() == Some(Path::new("oracle")) {
             0.0
@@ -235,9 +275,9 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         }),
         ..d
     };
-    settings
-        .validate()
-        .context("plan settings (--risk, --spacing, --trust-region, --risk-weight, --goal-risk-weight)")?;
+    settings.validate().context(
+        "plan settings (--risk, --spacing, --trust-region, --risk-weight, --goal-risk-weight, --candidate-weight)",
+    )?;
     if a.candidates == 0 {
         bail!("--candidates must be ≥ 1");
     }
@@ -273,6 +313,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         path_length_rad: 0.0,
         ccik_median_s: None,
         approach_m: None,
+        reversed: None,
     };
     if a.method == Method::Inflated {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
@@ -331,6 +372,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         } else {
             file.candidate = multi.candidate;
             file.approach_m = multi.approach_m;
+            file.reversed = Some(out.reversed);
             let mut t = out.ccik_step_times_s.clone();
             t.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));
             file.ccik_median_s = t.get(t.len() / 2).copied();

@@ -39,11 +39,23 @@ pub struct ApproachSettings {
     /// Largest joint change allowed between consecutive approach states (rad or m): a larger
     /// jump means the IK switched branches, and the approach is not built.
     pub max_joint_jump: f64,
+    /// Where the line along `axis_in_tip` cannot be built, try a vertical one: the tip comes
+    /// straight down (world −z) onto the goal pose, in the goal's orientation — a lift when
+    /// read backwards. On the 50-problem paper set the gripper-axis line could not be built on
+    /// 3 problems (problems 6, 12, 22: the local IK leaves the joint limits or the line meets
+    /// an object within 4–14 cm); a vertical line could on all three.
+    pub lift_fallback: bool,
 }
 
 impl Default for ApproachSettings {
     fn default() -> Self {
-        Self { distance_m: DEFAULT_DISTANCE_M, step_m: 0.02, axis_in_tip: [1.0, 0.0, 0.0], max_joint_jump: 0.3 }
+        Self {
+            distance_m: DEFAULT_DISTANCE_M,
+            step_m: 0.02,
+            axis_in_tip: [1.0, 0.0, 0.0],
+            max_joint_jump: 0.3,
+            lift_fallback: true,
+        }
     }
 }
 
@@ -72,7 +84,8 @@ impl ApproachSettings {
 /// (`distance_m / ceil(distance_m / step_m)`), solved locally from its neighbour nearer the
 /// goal; every state and segment valid in `world`. Where the local IK stalls (a joint limit),
 /// jumps branches or the line collides, the approach ends there if it is at least half of
-/// `distance_m` long; otherwise `None`.
+/// `distance_m` long; otherwise the vertical line of [`ApproachSettings::lift_fallback`] is
+/// tried the same way, and `None` if neither can be built.
 pub fn approach_states(
     robot: &RobotModel,
     world: &CollisionWorld,
@@ -82,6 +95,23 @@ pub fn approach_states(
     s: &ApproachSettings,
 ) -> Option<Vec<Vec<f64>>> {
     let axis = Vector3::from(s.axis_in_tip).normalize();
+    let along_axis = |back: f64| goal_pose * Translation3::from(-back * axis);
+    approach_line(robot, world, tip, goal, s, &along_axis).or_else(|| {
+        let lift = |back: f64| Translation3::new(0.0, 0.0, back) * goal_pose;
+        s.lift_fallback.then(|| approach_line(robot, world, tip, goal, s, &lift)).flatten()
+    })
+}
+
+/// [`approach_states`] along one line: `pose_at(back)` is the tip pose `back` metres before
+/// the goal.
+fn approach_line(
+    robot: &RobotModel,
+    world: &CollisionWorld,
+    tip: usize,
+    goal: &[f64],
+    s: &ApproachSettings,
+    pose_at: &dyn Fn(f64) -> Isometry3<f64>,
+) -> Option<Vec<Vec<f64>>> {
     let n_steps = (s.distance_m / s.step_m).ceil().max(1.0) as usize;
     // Candidate waypoints, not the goal: 1 mm / 0.01 rad is plenty (tighter tolerances made the
     // local solve stall ~1 mm short where a joint nears its limit).
@@ -98,7 +128,7 @@ pub fn approach_states(
     let mut states = vec![goal.to_vec()];
     for k in 1..=n_steps {
         let back = s.distance_m * k as f64 / n_steps as f64;
-        let target = goal_pose * Translation3::from(-back * axis);
+        let target = pose_at(back);
         let prev = states.last().expect("starts with the goal");
         match next_state(robot, world, tip, prev, &target, &continuous, &ik, s.max_joint_jump, &mut poses) {
             Some(q) => states.push(q),

@@ -68,7 +68,10 @@ pub struct SafePlanSettings {
     pub orientation_weight: f64,
     /// h: weight of the step's risk in the objective while following the candidate. Large =
     /// the paper's "minimum risk for each waypoint": the step leaves the candidate's tip pose
-    /// (slack δ) rather than spend risk.
+    /// (slack δ) rather than spend risk. Default 3000, measured with exact geometry on the
+    /// paper set (both directions, 6 attempts): h = 300 / 1000 / 3000 / 10⁴ solved 47 / 47 / 49
+    /// / 48 of 50 with mean Monte-Carlo risk 0.024 / 0.020 / 0.016 / 0.013 (at 10⁴ two
+    /// paths lag too far behind their candidate to converge).
     pub risk_weight: f64,
     /// h after the candidate's end, while the tip is driven onto the goal pose: small, so the
     /// steps converge on the goal (the chance constraint still caps their risk).
@@ -102,6 +105,24 @@ pub struct SafePlanSettings {
     pub goal_orientation_tolerance_rad: f64,
     /// Steps allowed after the candidate's end to reach the goal pose.
     pub max_goal_steps: usize,
+    /// Longest tip move one goal step aims for (m): after the candidate's end each step's
+    /// target is the goal pose moved toward the tip's current pose so that it lies at most this
+    /// far (and [`Self::goal_step_rad`]) away. 0 = aim at the goal pose itself (Alg. 1 as
+    /// written).
+    pub goal_step_m: f64,
+    /// Largest tip rotation one goal step aims for (rad); see [`Self::goal_step_m`].
+    pub goal_step_rad: f64,
+    /// Which end Alg. 1 starts from ([`PlanDirection`]).
+    pub direction: PlanDirection,
+    /// w_c: weight (per rad²) of a pull towards the candidate's next configuration while
+    /// following it, w_c‖q_j + Δq − q^c_{j+1}‖² added to Prob. 2's objective. 0 = the paper's
+    /// tip-pose tracking only, which leaves the arm's redundancy free: the configuration then
+    /// drifts from the candidate's. Default 30, measured with exact geometry on the paper set
+    /// (both directions, 6 attempts): w_c = 0 / 1 / 10 / 30 / 100 all solved 49 of 50, mean
+    /// joint-space path length 14.0 / 11.6 / 10.3 / 9.5 / 9.0 rad, mean Monte-Carlo risk 0.016 /
+    /// 0.016 / 0.015 / 0.016 / 0.017; with the shipped network (partial paths, none solved) w_c
+    /// = 0 → 30 cut the paths above their bound from 9 to 2 of 50.
+    pub candidate_weight: f64,
     /// The CCIK solver's settings.
     pub ccik: CcikSettings,
 }
@@ -115,7 +136,7 @@ impl Default for SafePlanSettings {
             joint_weight: 1.0,
             position_weight: 1000.0,
             orientation_weight: 100.0,
-            risk_weight: 1000.0,
+            risk_weight: 3000.0,
             goal_risk_weight: 1.0,
             bound: RiskBound::Exact,
             risk_accounting: RiskAccounting::Boole,
@@ -126,6 +147,10 @@ impl Default for SafePlanSettings {
             goal_position_tolerance_m: 1e-3,
             goal_orientation_tolerance_rad: 0.01,
             max_goal_steps: 60,
+            goal_step_m: GOAL_STEP_M,
+            goal_step_rad: GOAL_STEP_RAD,
+            direction: PlanDirection::Both,
+            candidate_weight: 30.0,
             ccik: CcikSettings::default(),
         }
     }
@@ -152,6 +177,8 @@ impl SafePlanSettings {
             ("goal_risk_weight", self.goal_risk_weight),
             ("obstacle_margin_m", self.obstacle_margin_m),
             ("model_margin_m", self.model_margin_m),
+            ("goal_step_m", self.goal_step_m),
+            ("candidate_weight", self.candidate_weight),
         ] {
             check(nonneg(v), f, || format!("must be ≥ 0, got {v}"))?;
         }
@@ -160,6 +187,7 @@ impl SafePlanSettings {
         check(nonneg(self.jacobian_tail) && self.jacobian_tail < 1.0, "jacobian_tail", || {
             format!("must be in [0, 1), got {}", self.jacobian_tail)
         })?;
+        check(pos(self.goal_step_rad), "goal_step_rad", || format!("must be > 0, got {}", self.goal_step_rad))?;
         check(pos(self.goal_position_tolerance_m), "goal_position_tolerance_m", || {
             format!("must be > 0, got {}", self.goal_position_tolerance_m)
         })?;
@@ -182,6 +210,25 @@ pub enum RiskAccounting {
     /// its full Boole sum Σ_kr G(x_kr) ≤ the remaining budget, which is at least the increment,
     /// so the path bound stays ≤ Δ.
     Chain,
+}
+
+/// Which end of the candidate Alg. 1 starts from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanDirection {
+    /// Alg. 1 as written: from the start configuration along the candidate, then steps that
+    /// drive the tip onto the goal pose.
+    Forward,
+    /// From the goal configuration (the candidate's end) back along the reversed candidate, then
+    /// steps that drive the arm onto the start configuration in joint space; the path is
+    /// returned start first. A collision probability does not depend on the direction a path
+    /// is traversed, and the bound of Prob. 2 / Eq. 6 is a sum over its waypoints, so the
+    /// result is as safe as a forward one; but the hard end — the grasp among the objects —
+    /// is the exact goal configuration rather than the end of a chain of budget-limited steps,
+    /// and the free start absorbs the steps that converge.
+    Reverse,
+    /// Reverse, then Forward on the same candidate if Reverse does not reach the start.
+    Both,
 }
 
 /// Planner status.
@@ -228,6 +275,12 @@ pub struct SafePlanOutcome {
     pub total_time_s: f64,
     /// Mean (link, sphere) pairs per step after culling.
     pub mean_pairs_per_step: f64,
+    /// Planned from the goal back ([`PlanDirection::Reverse`]). Solved: the path is as any
+    /// other (start first, goal configuration last). Not solved: the partial path ends at the
+    /// goal configuration and does not begin at the start; the final errors are those of its
+    /// first waypoint's tip from the start's tip pose.
+    #[serde(default)]
+    pub reversed: bool,
 }
 
 pub use ssdf_scene::densify;
@@ -571,6 +624,14 @@ impl Planner<'_> {
 /// risk allowance down to a quarter).
 const MAX_RETRIES: usize = 4;
 
+/// Default [`SafePlanSettings::goal_step_m`]. Measured with exact geometry on the paper set
+/// (forward only, 6 attempts): unlimited goal steps solved 41 of 50 with mean Monte-Carlo risk
+/// 0.035 (a path lagging 0.19 m behind its candidate closed the gap in four steps of up to 0.06
+/// of risk each), 0.03 m: 40 with 0.025, 0.015 m: 39 with 0.023.
+pub const GOAL_STEP_M: f64 = 0.03;
+/// Default [`SafePlanSettings::goal_step_rad`].
+pub const GOAL_STEP_RAD: f64 = 0.15;
+
 /// Central-difference step of the normals ∇ₓμ (m).
 const NORMAL_STEP_M: f64 = 0.005;
 
@@ -640,6 +701,42 @@ pub fn plan_safe(
     goal_pose: &Isometry3<f64>,
     settings: &SafePlanSettings,
 ) -> SafePlanOutcome {
+    let run = |reverse| plan_safe_one(robot, model, spheres, noise_free, candidate, tip, goal_pose, settings, reverse);
+    match settings.direction {
+        PlanDirection::Forward => run(false),
+        PlanDirection::Reverse => run(true),
+        PlanDirection::Both => {
+            let back = run(true);
+            if back.status == SafePlanStatus::Solved {
+                return back;
+            }
+            let mut fwd = run(false);
+            fwd.total_time_s += back.total_time_s;
+            fwd.model_time_s += back.model_time_s;
+            fwd.ccik_time_s += back.ccik_time_s;
+            fwd
+        }
+    }
+}
+
+/// Joint-space weight of the steps that drive a reversed plan onto the start configuration.
+const REVERSE_JOINT_WEIGHT: f64 = 100.0;
+/// A reversed plan within this of the start configuration (rad, every joint) steps onto it.
+const REVERSE_SNAP_RAD: f64 = 1e-3;
+
+/// One run of Alg. 1 in one direction ([`PlanDirection`]).
+#[allow(clippy::too_many_arguments)]
+fn plan_safe_one(
+    robot: &RobotModel,
+    model: &dyn DistanceModel,
+    spheres: &[([f64; 3], f64)],
+    noise_free: &[Obstacle],
+    candidate: &[Vec<f64>],
+    tip: usize,
+    goal_pose: &Isometry3<f64>,
+    settings: &SafePlanSettings,
+    reverse: bool,
+) -> SafePlanOutcome {
     let t_total = Instant::now();
     let n = robot.dof();
     let mut planner = Planner {
@@ -651,7 +748,13 @@ pub fn plan_safe(
         links: robot.distance_links().to_vec(),
         model_time: 0.0,
     };
-    let way = densify(candidate, settings.waypoint_spacing_rad);
+    let mut way = densify(candidate, settings.waypoint_spacing_rad);
+    if reverse {
+        way.reverse();
+    }
+    // The goal configuration: the candidate's end (the first waypoint when reversed).
+    let goal_q = if reverse { way[0].clone() } else { way[way.len() - 1].clone() };
+    let end_q = way[way.len() - 1].clone();
     let bounds = robot.group_bounds();
     let limited: Vec<bool> = robot.group().iter().map(|&j| robot.joints()[j].limits.is_some()).collect();
     let mut poses = robot.new_poses();
@@ -677,9 +780,8 @@ pub fn plan_safe(
     let mut status = SafePlanStatus::GoalNotReached;
     let mut failed_step = None;
     let total_steps = way.len() - 1 + settings.max_goal_steps;
-    let mut err = [0.0; 6];
     // The goal configuration's clearances (the candidate ends there).
-    robot.fk_unchecked(&way[way.len() - 1], &mut target_poses);
+    robot.fk_unchecked(&goal_q, &mut target_poses);
     let goal_clearance = planner.clearances(&target_poses);
     // The start's own risk.
     robot.fk_unchecked(&q, &mut poses);
@@ -706,10 +808,13 @@ pub fn plan_safe(
         } else {
             *goal_pose
         };
-        err = pose_error(poses.world_from_link(tip), goal_pose);
+        let err = pose_error(poses.world_from_link(tip), goal_pose);
         let pos_err = (err[0] * err[0] + err[1] * err[1] + err[2] * err[2]).sqrt();
         let rot_err = (err[3] * err[3] + err[4] * err[4] + err[5] * err[5]).sqrt();
+        // Reversed, after the candidate: within REVERSE_SNAP_RAD of the start, step onto it.
+        let snap = reverse && !following && q.iter().zip(&end_q).all(|(a, b)| (a - b).abs() <= REVERSE_SNAP_RAD);
         if !following
+            && !reverse
             && pos_err <= settings.goal_position_tolerance_m
             && rot_err <= settings.goal_orientation_tolerance_rad
         {
@@ -722,11 +827,35 @@ pub fn plan_safe(
             failed_step = Some(i);
             break;
         }
-        let b = pose_error(poses.world_from_link(tip), &target);
+        let mut b = pose_error(poses.world_from_link(tip), &target);
+        if !following && settings.goal_step_m > 0.0 {
+            let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let scale = (settings.goal_step_m / norm(&b[..3]).max(1e-12))
+                .min(settings.goal_step_rad / norm(&b[3..]).max(1e-12))
+                .min(1.0);
+            b.iter_mut().for_each(|x| *x *= scale);
+        }
         let p_tip = Point3::from(poses.world_from_link(tip).translation.vector);
         robot.jacobian(&poses, tip, &p_tip, &mut jac);
         let j = DMatrix::from_column_slice(6, n, jac.as_slice());
-        let (p_quad, p_lin) = CcikProblem::tracking(&vec![settings.joint_weight; n], &d_diag, &j, &b);
+        let (p_quad, p_lin) = if reverse && !following {
+            // Joint-space tracking of the start: min Δqᵀ(w_q I)Δq + W‖Δq − (q_start − q)‖².
+            let w = REVERSE_JOINT_WEIGHT;
+            let p = DMatrix::from_diagonal_element(n, n, 2.0 * (settings.joint_weight + w));
+            let lin = nalgebra::DVector::from_iterator(n, end_q.iter().zip(&q).map(|(a, b)| -2.0 * w * (a - b)));
+            (p, lin)
+        } else {
+            let (mut p, mut lin) = CcikProblem::tracking(&vec![settings.joint_weight; n], &d_diag, &j, &b);
+            if following && settings.candidate_weight > 0.0 {
+                // + w_c‖q + Δq − q^c_{j+1}‖²: stay near the candidate's configuration.
+                let w = settings.candidate_weight;
+                for k in 0..n {
+                    p[(k, k)] += 2.0 * w;
+                    lin[k] -= 2.0 * w * (way[i + 1][k] - q[k]);
+                }
+            }
+            (p, lin)
+        };
         let mut lower = vec![0.0; n];
         let mut upper = vec![0.0; n];
         // A retried step also shrinks its trust box: its linearisation was too coarse.
@@ -765,19 +894,24 @@ pub fn plan_safe(
             budget,
             bound: settings.bound,
         };
-        let t0 = Instant::now();
-        let sol = solve_ccik(&prob, &settings.ccik);
-        ccik_times.push(t0.elapsed().as_secs_f64());
-        if sol.status == CcikStatus::Infeasible {
-            status = SafePlanStatus::Infeasible;
-            failed_step = Some(i);
-            break;
-        }
+        let (dq, step_risk) = if snap {
+            (end_q.iter().zip(&q).map(|(a, b)| a - b).collect::<Vec<f64>>(), 0.0)
+        } else {
+            let t0 = Instant::now();
+            let sol = solve_ccik(&prob, &settings.ccik);
+            ccik_times.push(t0.elapsed().as_secs_f64());
+            if sol.status == CcikStatus::Infeasible {
+                status = SafePlanStatus::Infeasible;
+                failed_step = Some(i);
+                break;
+            }
+            (sol.dq, sol.risk)
+        };
         // The box keeps a 1e-9 sliver beyond a limit the waypoint sits on (the barrier needs an
         // interior): clamp, so no waypoint leaves the joint limits.
         let q_new: Vec<f64> = q
             .iter()
-            .zip(&sol.dq)
+            .zip(&dq)
             .enumerate()
             .map(|(k, (a, d))| if limited[k] { (a + d).clamp(bounds[k].0, bounds[k].1) } else { a + d })
             .collect();
@@ -789,8 +923,8 @@ pub fn plan_safe(
             let ev = planner.evaluate(&q_new, &poses);
             pairs_total += ev.pairs.len();
             // Provisional: the step's linearised bound; settled on the fresh evaluation.
-            waypoint_risk.push(sol.risk + cur.culled_mass);
-            spent += sol.risk + cur.culled_mass;
+            waypoint_risk.push(step_risk + cur.culled_mass);
+            spent += step_risk + cur.culled_mass;
             let before = spent - waypoint_risk[waypoint_risk.len() - 1];
             if ledger.settle(&ev, &mut waypoint_risk, &mut spent) {
                 q = q_new;
@@ -805,9 +939,16 @@ pub fn plan_safe(
                 false
             }
         };
-        if accepted {
+        if accepted && snap {
+            status = SafePlanStatus::Solved;
+            break;
+        } else if accepted {
             shrink = 1.0;
             retries = 0;
+        } else if snap {
+            status = SafePlanStatus::Infeasible;
+            failed_step = Some(i);
+            break;
         } else {
             if retries >= MAX_RETRIES {
                 status = SafePlanStatus::Infeasible;
@@ -818,8 +959,20 @@ pub fn plan_safe(
             shrink *= 0.5;
         }
     }
-    robot.fk_unchecked(&q, &mut poses);
-    err = if path.is_empty() { err } else { pose_error(poses.world_from_link(tip), goal_pose) };
+    if reverse {
+        path.reverse();
+        waypoint_risk.reverse();
+        failed_step = failed_step.map(|f| path.len() - 1 - f.min(path.len() - 1));
+    }
+    let err = if reverse && status != SafePlanStatus::Solved {
+        // The loose end (the first waypoint) against the start's tip pose.
+        robot.fk_unchecked(&end_q, &mut target_poses);
+        robot.fk_unchecked(&path[0], &mut poses);
+        pose_error(poses.world_from_link(tip), target_poses.world_from_link(tip))
+    } else {
+        robot.fk_unchecked(&path[path.len() - 1], &mut poses);
+        pose_error(poses.world_from_link(tip), goal_pose)
+    };
     let steps = ccik_times.len();
     SafePlanOutcome {
         status,
@@ -835,6 +988,7 @@ pub fn plan_safe(
         ccik_step_times_s: ccik_times,
         total_time_s: t_total.elapsed().as_secs_f64(),
         mean_pairs_per_step: pairs_total as f64 / (steps.max(1)) as f64,
+        reversed: reverse,
     }
 }
 
@@ -993,7 +1147,9 @@ pub fn plan_safe_candidates(
         let out = plan_safe(robot, model, spheres, noise_free, &cand, tip, goal_pose, settings);
         safe += out.total_time_s;
         let solved = out.status == SafePlanStatus::Solved;
-        let better = best.as_ref().is_none_or(|b| out.final_position_error_m < b.outcome.final_position_error_m);
+        // A reversed partial path does not start at the start: any forward one is kept first.
+        let key = |o: &SafePlanOutcome| (o.reversed, o.final_position_error_m);
+        let better = best.as_ref().is_none_or(|b| key(&out) < key(&b.outcome));
         if solved || better {
             best = Some(CandidatesOutcome {
                 outcome: out,
@@ -1034,6 +1190,7 @@ pub fn plan_safe_candidates(
                 ccik_step_times_s: Vec::new(),
                 total_time_s: 0.0,
                 mean_pairs_per_step: 0.0,
+                reversed: false,
             },
             candidate: Vec::new(),
             candidate_status: last_status,

@@ -191,3 +191,120 @@ fn steps_never_cross_the_table() {
     let mc = mc(&robot, &p, &out.path, 5000);
     assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the bound {}", mc, out.risk_bound);
 }
+
+/// Planning from the goal back ([`ssdf_plan::PlanDirection::Reverse`]) on problem 0 (all
+/// objects, exact geometry, chain accounting, the plain RRT-Connect candidate of seed 0): run
+/// forward, Alg. 1 spends the budget on the last steps into the grasp and ends infeasible;
+/// reversed, it starts at the exact goal configuration and must return a solved path that
+/// begins exactly at the start configuration, ends exactly at the goal configuration, keeps
+/// its bound within Δ, is free of the table and itself, and whose Monte-Carlo risk (an
+/// independent estimate, segments included) is within the bound. (Measured with the CLI:
+/// forward infeasible at bound 0.096, reverse solved at 0.024.)
+#[test]
+fn reverse_plan_runs_from_the_start_to_the_goal_within_its_bound() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(0, |_| true);
+    let settings = |direction| SafePlanSettings {
+        model_margin_m: 0.0,
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        direction,
+        ..Default::default()
+    };
+    let forward = settings(ssdf_plan::PlanDirection::Forward);
+    let fwd = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &forward);
+    assert_ne!(fwd.status, SafePlanStatus::Solved, "forward was expected to fail on this candidate");
+    assert!(!fwd.reversed);
+    let s = settings(ssdf_plan::PlanDirection::Reverse);
+    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
+    assert!(out.reversed);
+    assert_eq!(out.path.first().unwrap(), &p.start, "a reversed path must begin at the start");
+    assert_eq!(out.path.last().unwrap(), &p.goal, "a reversed path must end at the goal configuration");
+    let mut poses = robot.new_poses();
+    robot.fk(out.path.last().unwrap(), &mut poses).unwrap();
+    let tip_error = (poses.world_from_link(tip).translation.vector - goal_pose.translation.vector).norm();
+    assert!(tip_error < 1e-9 && out.final_position_error_m <= s.goal_position_tolerance_m);
+    assert!(out.risk_bound <= s.risk_budget + 1e-12);
+    assert_eq!(out.waypoint_risk.len(), out.path.len());
+    assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);
+    assert_deterministically_valid(&robot, &p, &out.path);
+    let mc = mc(&robot, &p, &out.path, 8000);
+    eprintln!("reverse: {} waypoints, bound {:.4}, MC {:.4} {:?}", out.path.len(), out.risk_bound, mc.risk, mc.ci95);
+    assert!(mc.risk > 1e-3, "the problem should carry real risk");
+    assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the bound {}", mc, out.risk_bound);
+    // Both directions: the reversed run is solved, so it is the one returned.
+    let both = plan_safe(
+        &robot,
+        &oracle,
+        &spheres,
+        &p.noise_free,
+        &cand,
+        tip,
+        &goal_pose,
+        &settings(ssdf_plan::PlanDirection::Both),
+    );
+    assert_eq!(both.path, out.path);
+}
+
+/// The goal-step limit ([`SafePlanSettings::goal_step_m`]): with a candidate that is only the
+/// start, every step is a goal step, and the tip must move at most about the limit per step
+/// (the target is clipped; the linearised step may overshoot slightly), while without the
+/// limit the first step moves much further.
+#[test]
+fn goal_steps_move_the_tip_at_most_the_step_limit() {
+    let Setup { robot, p, spheres, oracle, tip, goal_pose, .. } = setup(2, |o| o == "Object1" || o == "Object5");
+    let only_start = vec![p.start.clone()];
+    let tip_moves = |goal_step_m: f64| {
+        let s = SafePlanSettings {
+            model_margin_m: 0.0,
+            direction: ssdf_plan::PlanDirection::Forward,
+            goal_step_m,
+            max_goal_steps: 12,
+            ..Default::default()
+        };
+        let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &only_start, tip, &goal_pose, &s);
+        let mut poses = robot.new_poses();
+        let at: Vec<_> = out
+            .path
+            .iter()
+            .map(|q| {
+                robot.fk(q, &mut poses).unwrap();
+                poses.world_from_link(tip).translation.vector
+            })
+            .collect();
+        at.windows(2).map(|w| (w[1] - w[0]).norm()).collect::<Vec<f64>>()
+    };
+    let limited = tip_moves(0.03);
+    assert!(limited.len() >= 10, "the steps must get going: {limited:?}");
+    let worst = limited.iter().cloned().fold(0.0, f64::max);
+    assert!(worst <= 0.03 * 1.25, "a goal step moved the tip {worst} m (limit 0.03): {limited:?}");
+    let free = tip_moves(0.0);
+    assert!(free[0] > 0.06, "without the limit the first step should move further: {free:?}");
+}
+
+/// The vertical approach ([`ssdf_plan::ApproachSettings::lift_fallback`]) on problem 6, whose
+/// grasp cannot be backed out along the gripper axis (the local IK leaves the joint limits
+/// within 4 cm): without the fallback no approach is built; with it, every approach state's
+/// tip lies on the vertical line above the goal position in the goal's orientation, from the
+/// pre-grasp state at least half the asked length up down to the goal configuration itself.
+#[test]
+fn approach_falls_back_to_a_vertical_line() {
+    let Setup { robot, p, spheres, tip, goal_pose, .. } = setup(6, |_| true);
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    let plain = ssdf_plan::ApproachSettings { lift_fallback: false, ..Default::default() };
+    assert!(ssdf_plan::approach_states(&robot, &world, tip, &p.goal, &goal_pose, &plain).is_none());
+    let a = ssdf_plan::ApproachSettings::default();
+    let states = ssdf_plan::approach_states(&robot, &world, tip, &p.goal, &goal_pose, &a).expect("a vertical approach");
+    assert_eq!(states.last().unwrap(), &p.goal);
+    let mut poses = robot.new_poses();
+    let mut heights = Vec::new();
+    for q in &states {
+        robot.fk(q, &mut poses).unwrap();
+        let t = poses.world_from_link(tip);
+        let d = t.translation.vector - goal_pose.translation.vector;
+        assert!((d.x * d.x + d.y * d.y).sqrt() < 2e-3, "off the vertical line by {d:?}");
+        assert!(t.rotation.angle_to(&goal_pose.rotation) < 0.02, "orientation off the goal's");
+        heights.push(d.z);
+    }
+    assert!(heights.windows(2).all(|w| w[1] < w[0]), "the tip must come straight down: {heights:?}");
+    assert!(heights[0] >= 0.5 * a.distance_m - 1e-3, "approach only {} m long", heights[0]);
+}

@@ -30,10 +30,12 @@ pub fn densify(path: &[Vec<f64>], spacing: f64) -> Vec<Vec<f64>> {
     let mut out = vec![first.clone()];
     for w in path.windows(2) {
         let n = segment_steps(&w[0], &w[1], spacing);
-        for i in 1..=n {
+        for i in 1..n {
             let t = i as f64 / n as f64;
             out.push(w[0].iter().zip(&w[1]).map(|(a, b)| a + t * (b - a)).collect());
         }
+        // The path's own vertices exactly (no rounding of a + 1·(b − a)).
+        out.push(w[1].clone());
     }
     out
 }
