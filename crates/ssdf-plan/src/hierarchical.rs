@@ -151,7 +151,13 @@ impl Default for SafePlanSettings {
             goal_step_rad: GOAL_STEP_RAD,
             direction: PlanDirection::Both,
             candidate_weight: 30.0,
-            ccik: CcikSettings::default(),
+            // A looser duality gap than the solver's own default (1e-7): Alg. 1's objectives are
+            // ~10–1000 (pose weights 1000 per m²), so 1e-5 is a relative 1e-6–1e-8, Δq moves
+            // by ~1e-4 rad, and the risk of the returned Δq is still evaluated exactly (Boole
+            // sum, then the fresh evaluation at the new waypoint). Measured on paper problem 0
+            // (exact geometry, reverse): the same path and bound to 5 digits, CCIK time per plan
+            // 0.19 → 0.09 s.
+            ccik: CcikSettings { gap_tolerance: 1e-5, ..CcikSettings::default() },
         }
     }
 }
