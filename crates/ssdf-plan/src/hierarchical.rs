@@ -707,7 +707,8 @@ pub fn plan_safe(
     goal_pose: &Isometry3<f64>,
     settings: &SafePlanSettings,
 ) -> SafePlanOutcome {
-    let run = |reverse| plan_safe_one(robot, model, spheres, noise_free, candidate, tip, goal_pose, settings, reverse);
+    let inputs = AlgInputs { robot, model, spheres, noise_free, candidate, tip, goal_pose, settings };
+    let run = |reverse| plan_safe_one(&inputs, reverse);
     match settings.direction {
         PlanDirection::Forward => run(false),
         PlanDirection::Reverse => run(true),
@@ -730,19 +731,22 @@ const REVERSE_JOINT_WEIGHT: f64 = 100.0;
 /// A reversed plan within this of the start configuration (rad, every joint) steps onto it.
 const REVERSE_SNAP_RAD: f64 = 1e-3;
 
-/// One run of Alg. 1 in one direction ([`PlanDirection`]).
-#[allow(clippy::too_many_arguments)]
-fn plan_safe_one(
-    robot: &RobotModel,
-    model: &dyn DistanceModel,
-    spheres: &[([f64; 3], f64)],
-    noise_free: &[Obstacle],
-    candidate: &[Vec<f64>],
+/// The inputs of [`plan_safe`], as one value for [`plan_safe_one`].
+#[derive(Clone, Copy)]
+struct AlgInputs<'a> {
+    robot: &'a RobotModel,
+    model: &'a dyn DistanceModel,
+    spheres: &'a [([f64; 3], f64)],
+    noise_free: &'a [Obstacle],
+    candidate: &'a [Vec<f64>],
     tip: usize,
-    goal_pose: &Isometry3<f64>,
-    settings: &SafePlanSettings,
-    reverse: bool,
-) -> SafePlanOutcome {
+    goal_pose: &'a Isometry3<f64>,
+    settings: &'a SafePlanSettings,
+}
+
+/// One run of Alg. 1 in one direction ([`PlanDirection`]).
+fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
+    let AlgInputs { robot, model, spheres, noise_free, candidate, tip, goal_pose, settings } = *inputs;
     let t_total = Instant::now();
     let n = robot.dof();
     let mut planner = Planner {
