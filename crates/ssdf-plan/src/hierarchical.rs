@@ -1066,7 +1066,8 @@ pub struct CandidatesOutcome {
     /// Tip travel of the straight approach that ends the candidate (m), `None` when the
     /// candidate goes straight to the goal (no approach asked for, or it could not be built).
     pub approach_m: Option<f64>,
-    /// Alg. 1 runs made.
+    /// Candidates tried (each with one Alg. 1 run, or two with [`PlanDirection::Both`] where the
+    /// reversed run fails).
     pub attempts: usize,
     /// Time spent here planning candidates: the approach, RRT-Connect runs (s).
     pub extra_candidate_time_s: f64,
