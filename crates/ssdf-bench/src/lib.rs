@@ -70,6 +70,12 @@ pub struct BenchSettings {
     /// the field means forward, Alg. 1 as written).
     #[serde(default = "forward")]
     pub direction: PlanDirection,
+    /// Sphere radius inflation of the world the proposed planner's candidates are planned in
+    /// (0 = the sensed spheres as they are, the paper; then the 0 % baseline's path is reused
+    /// as the first candidate where no approach is built; a settings file without the field
+    /// means 0).
+    #[serde(default)]
+    pub candidate_inflation: f64,
 }
 
 fn forward() -> PlanDirection {
@@ -101,6 +107,7 @@ impl Default for BenchSettings {
             candidates: 6,
             approach_m: approach_default(),
             direction: PlanDirection::Both,
+            candidate_inflation: ssdf_plan::CANDIDATE_INFLATION_DEFAULT,
         }
     }
 }
@@ -159,6 +166,17 @@ fn nan() -> f64 {
 
 fn snake<T: Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|x| x.as_str().map(str::to_string)).unwrap_or_default()
+}
+
+/// Nearest-rank percentile: the ⌈p·n⌉-th smallest value (p in (0, 1]; NaN for no values).
+pub fn percentile(values: &[f64], p: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| !x.is_nan()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let rank = ((p * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    v[rank - 1]
 }
 
 /// The tip's path length (m) along `path` at the collision checker's resolution.
@@ -253,7 +271,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
                 direction: s.direction,
                 ..Default::default()
             };
-            let world0 = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+            let world0 = CollisionWorld::new(&p.noise_free, &spheres, s.candidate_inflation);
             let approach = (s.approach_m > 0.0)
                 .then(|| ssdf_plan::ApproachSettings { distance_m: s.approach_m, ..Default::default() });
             let problem = SafePlanProblem {
@@ -270,7 +288,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let rrt = RrtSettings::default();
             // The 0 % baseline's path is the straight candidate (same seed, same world); without
             // it (baselines skipped or failed) the planner plans its own.
-            let first = candidate0.as_ref().map(|(c, _)| &c[..]);
+            let first = candidate0.as_ref().filter(|_| s.candidate_inflation == 0.0).map(|(c, _)| &c[..]);
             let options = CandidateOptions {
                 first,
                 seed: s.seed,
@@ -407,6 +425,18 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
             md,
             "\nProposed planner statuses: {}.",
             counts.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ")
+        );
+        let times: Vec<f64> = prop.iter().map(|r| r.time_total_s).collect();
+        let safe: Vec<f64> = prop.iter().map(|r| r.time_safe_s).collect();
+        let _ = writeln!(
+            md,
+            "Proposed planning time per problem (all {} runs, solved or not; nearest-rank percentiles): total median {:.2} s, p95 {:.2} s, max {:.2} s; Alg. 1 alone median {:.2} s, p95 {:.2} s.",
+            prop.len(),
+            percentile(&times, 0.5),
+            percentile(&times, 0.95),
+            percentile(&times, 1.0),
+            percentile(&safe, 0.5),
+            percentile(&safe, 0.95)
         );
         let within = prop.iter().filter(|r| r.success && r.mc_ci_lo <= r.risk_bound).count();
         let solved = prop.iter().filter(|r| r.success).count();

@@ -1,5 +1,5 @@
 //! `write_outputs` against hand-computed statistics.
-use ssdf_bench::{write_outputs, Row};
+use ssdf_bench::{percentile, write_outputs, Row};
 
 fn row(problem: &str, method: &str, success: bool, risk: f64, bound: f64, goal_error_m: f64) -> Row {
     Row {
@@ -37,6 +37,13 @@ fn summary_and_csv_hold_the_rows_statistics() {
         row("b", "proposed", false, 0.02, 0.1, 0.3),
         row("c", "proposed", false, 0.5, 0.1, 0.1),
     ];
+    let mut rows = rows;
+    // Proposed total times 0.5, 3.0, 1.0 (Alg. 1 0.2, 2.0, 0.4): nearest-rank median = the
+    // 2nd smallest (1.0), p95 = the 3rd (3.0).
+    for (r, (t, s)) in rows[4..].iter_mut().zip([(0.5, 0.2), (3.0, 2.0), (1.0, 0.4)]) {
+        r.time_total_s = t;
+        r.time_safe_s = s;
+    }
     write_outputs(&dir, &rows, "test header").unwrap();
     let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     // Solved inflated_0 risks 0.2, 0.4, 0.9: mean 0.5, population sd √(0.26/3) = 0.294.
@@ -49,6 +56,10 @@ fn summary_and_csv_hold_the_rows_statistics() {
     assert!(md.contains("on 1 of 2."), "{md}");
     // Approach on a and b (0.2 m each), solved among them: a.
     assert!(md.contains("straight approach: 2 of 3 (mean tip travel 0.200 m; solved among them: 1)"), "{md}");
+    assert!(
+        md.contains("(all 3 runs, solved or not; nearest-rank percentiles): total median 1.00 s, p95 3.00 s, max 3.00 s; Alg. 1 alone median 0.40 s, p95 2.00 s."),
+        "{md}"
+    );
     // Reversed: a (solved) and c.
     assert!(md.contains("planned from the goal back: 2 of 3 (solved among them: 1)."), "{md}");
     let csv = std::fs::read_to_string(dir.join("raw.csv")).unwrap();
@@ -66,4 +77,15 @@ fn summary_and_csv_hold_the_rows_statistics() {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Nearest rank against hand-counted ranks: 20 values 1..=20, p95 = the 19th, p50 = the 10th.
+#[test]
+fn percentile_is_the_nearest_rank() {
+    let v: Vec<f64> = (1..=20).rev().map(f64::from).collect();
+    assert_eq!(percentile(&v, 0.95), 19.0);
+    assert_eq!(percentile(&v, 0.5), 10.0);
+    assert_eq!(percentile(&v, 1.0), 20.0);
+    assert_eq!(percentile(&[f64::NAN, 2.0], 0.5), 2.0);
+    assert!(percentile(&[], 0.5).is_nan());
 }

@@ -78,6 +78,10 @@ pub struct BenchArgs {
     /// the tip's +x axis in the goal's orientation; 0 = RRT-Connect straight to the goal.
     #[arg(long, default_value_t = crate::plan_cmd::APPROACH_DEFAULT_M)]
     approach: f64,
+    /// Sphere radius inflation of the world the proposed planner's candidates are planned in
+    /// (0.4 = radii × 1.4; 0 = the sensed spheres, the paper; see `ssdf plan --candidate-inflation`).
+    #[arg(long, default_value_t = ssdf_plan::CANDIDATE_INFLATION_DEFAULT)]
+    candidate_inflation: f64,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
     mbm_dir: PathBuf,
@@ -134,7 +138,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
         candidates: a.candidates,
         approach_m: a.approach,
         direction: a.direction.setting(),
+        candidate_inflation: a.candidate_inflation,
     };
+    if !(settings.candidate_inflation.is_finite() && settings.candidate_inflation >= 0.0) {
+        bail!("--candidate-inflation must be ≥ 0, got {}", settings.candidate_inflation);
+    }
     if !(settings.approach_m.is_finite() && settings.approach_m >= 0.0) {
         bail!("--approach must be ≥ 0 (m), got {}", settings.approach_m);
     }
@@ -189,7 +197,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     let header = format!(
-        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, up to {} candidates, approach {} m; {:.0} s in all on this machine.",
+        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, up to {} candidates, approach {} m, candidate inflation {}; {:.0} s in all on this machine.",
         a.set,
         a.count,
         a.risk,
@@ -200,6 +208,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         settings.risk_accounting,
         settings.candidates,
         settings.approach_m,
+        settings.candidate_inflation,
         t0.elapsed().as_secs_f64()
     );
     write_outputs(&a.out, &rows, &header)?;

@@ -107,8 +107,10 @@ pub struct PlanArgs {
     /// candidate uses 0.
     #[arg(long, default_value_t = 0.0)]
     inflation: f64,
-    /// Sphere radius inflation of the proposed method's candidate path.
-    #[arg(long, default_value_t = 0.0)]
+    /// Sphere radius inflation of the world the proposed method's candidates are planned in
+    /// (RRT-Connect and the approach line; 0.4 = radii × 1.4, 0 = the sensed spheres as they
+    /// are, the paper). The risk is always computed for the sensed spheres as they are.
+    #[arg(long, default_value_t = ssdf_plan::CANDIDATE_INFLATION_DEFAULT)]
     candidate_inflation: f64,
     /// Per-pair risk bound of the proposed method.
     #[arg(long, value_enum, default_value_t = BoundArg::Exact)]
@@ -217,7 +219,7 @@ impl PlanArgs {
             risk,
             method,
             inflation: 0.0,
-            candidate_inflation: 0.0,
+            candidate_inflation: ssdf_plan::CANDIDATE_INFLATION_DEFAULT,
             risk_bound: BoundArg::Exact,
             risk_accounting: AccountingArg::Auto,
             direction: DirectionArg::Both,

@@ -1047,6 +1047,15 @@ pub struct CandidateOptions<'a> {
 /// different problems: their union solved 38.
 pub const ATTEMPT_APPROACH_SCALES: [f64; 3] = [1.0, 1.5, 0.6];
 
+/// Default sphere-radius inflation of the world the proposed planner's candidates are planned
+/// in (0.4 = radii × 1.4, the paper's 40 % baseline world): a candidate with clearance needs
+/// fewer risk-lowering corrections from Alg. 1. Measured with exact geometry on the paper set
+/// (`ssdf bench --model oracle --no-baselines --candidate-inflation X`, 50 problems, 6 attempts,
+/// docs/RESULTS.md): X = 0 / 0.2 / 0.3 / 0.4 / 0.6 solved 49 / 50 / 50 / 50 / 50, mean
+/// Monte-Carlo risk 0.016 each, total planning time p95 2.30 / 1.93 / 2.86 / 1.81 / 3.51 s
+/// (0.3 and 0.6 before a collision-check speed-up, which lowered the others by ~0.1–0.3 s).
+pub const CANDIDATE_INFLATION_DEFAULT: f64 = 0.4;
+
 /// An approach's states (pre-grasp first, goal last) and its tip travel (m).
 type ApproachLine = (Vec<Vec<f64>>, f64);
 

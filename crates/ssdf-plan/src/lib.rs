@@ -18,7 +18,8 @@ pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;
 pub use hierarchical::{
     densify, plan_safe, plan_safe_candidates, CandidateOptions, CandidatesOutcome, PlanDirection, RiskAccounting,
-    SafePlanOutcome, SafePlanProblem, SafePlanSettings, SafePlanStatus, GOAL_STEP_M, GOAL_STEP_RAD,
+    SafePlanOutcome, SafePlanProblem, SafePlanSettings, SafePlanStatus, CANDIDATE_INFLATION_DEFAULT, GOAL_STEP_M,
+    GOAL_STEP_RAD,
 };
 pub use oracle::OracleDistance;
 pub use rrt_connect::{path_length, rrt_connect, simplify, RrtOutcome, RrtSettings, RrtStatus};

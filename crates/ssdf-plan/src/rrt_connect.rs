@@ -16,17 +16,35 @@ pub struct RrtSettings {
     pub range: f64,
     /// Attempts (the paper: up to 15), each with a fresh pair of trees.
     pub max_attempts: usize,
-    /// Samples per attempt before it gives up.
+    /// Samples per attempt before it gives up. Measured on the paper set (50 problems, RRT-Connect
+    /// to the pre-grasp state, 5 seeds, with `random_node_retry`): 5000 per attempt took 7.0 s
+    /// for all 50 problems together (mean over the seeds), 20,000 took 5.2 s — a fresh pair of
+    /// trees throws away the part of a narrow passage already explored.
     pub max_samples: usize,
     /// Wall-clock limit for all attempts together (s).
     pub time_limit_s: f64,
     /// Random shortcut tries during simplification.
     pub shortcut_tries: usize,
+    /// When the extension of a tree at least 4× smaller than the other one is blocked, retry
+    /// it once from a random node of that tree (towards the same sample). Why: a tree rooted
+    /// in a pocket (a grasp between objects) keeps extending its frontier node nearest to most
+    /// samples, which may itself be blocked in every direction; on paper-set problem 49 the
+    /// goal tree held 4–7 nodes after 5000 samples in each of 13 attempts. Measured on the
+    /// paper set (50 problems, 5 seeds, 20,000 samples per attempt): all 50 problems together
+    /// 9.0 s without the retry, 5.2 s with it; median per problem unchanged (0.03–0.05 s).
+    pub random_node_retry: bool,
 }
 
 impl Default for RrtSettings {
     fn default() -> Self {
-        Self { range: 1.0, max_attempts: 15, max_samples: 5000, time_limit_s: 10.0, shortcut_tries: 200 }
+        Self {
+            range: 1.0,
+            max_attempts: 15,
+            max_samples: 20_000,
+            time_limit_s: 10.0,
+            shortcut_tries: 200,
+            random_node_retry: true,
+        }
     }
 }
 
@@ -136,6 +154,11 @@ struct Ctx<'a> {
 impl Ctx<'_> {
     fn extend(&mut self, tree: &mut Tree, target: &[f64]) -> Extend {
         let near = tree.nearest(target);
+        self.extend_from(tree, near, target)
+    }
+
+    /// Extends node `near` of `tree` towards `target` by at most the range.
+    fn extend_from(&mut self, tree: &mut Tree, near: usize, target: &[f64]) -> Extend {
         let qn = tree.node(near).to_vec();
         let d = qn.iter().zip(target).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
         let (q_new, reached) = if d <= self.range {
@@ -270,7 +293,12 @@ pub fn rrt_connect<R: Rng + ?Sized>(
             }
             out.samples += 1;
             robot.sample_configuration(rng, &mut q);
-            let new = match ctx.extend(&mut a, &q) {
+            let mut ext = ctx.extend(&mut a, &q);
+            if ext == Extend::Trapped && settings.random_node_retry && a.len() * 4 < b.len() {
+                let k = rng.gen_range(0..a.len());
+                ext = ctx.extend_from(&mut a, k, &q);
+            }
+            let new = match ext {
                 Extend::Trapped => None,
                 Extend::Advanced(i) | Extend::Reached(i) => Some(i),
             };

@@ -105,7 +105,14 @@ fn parry_shape(shape: &Primitive) -> (SharedShape, Isometry3<f64>) {
 }
 
 fn cell(p: f64) -> i32 {
-    (p / CELL_M).floor() as i32
+    // floor(p / CELL_M) without the libm call (10 % of RRT-Connect's time when it was `floor`).
+    let v = p * (1.0 / CELL_M);
+    let i = v as i32;
+    if (i as f64) > v {
+        i - 1
+    } else {
+        i
+    }
 }
 
 /// A dense uniform grid of sphere indices over the spheres' bounding box.
@@ -173,6 +180,14 @@ impl DenseGrid {
     }
 }
 
+impl ObstacleEntry {
+    /// Signed distance from a world point to the obstacle, with the pose cached here (the
+    /// obstacle's own `signed_distance` rebuilds its isometry each call).
+    fn signed_distance(&self, point_in_world: &Point3<f64>) -> f64 {
+        self.obstacle.shape.signed_distance_local(&self.world_from_obstacle.inverse_transform_point(point_in_world))
+    }
+}
+
 impl CollisionWorld {
     /// Builds a world from noise-free obstacles and spheres (centre, radius); each sphere radius
     /// is multiplied by `1 + inflation` (the paper's 0 / 20 / 40 / 60 % baselines).
@@ -204,14 +219,22 @@ impl CollisionWorld {
 
     /// The first contact found at `poses`, or `None` if the state is collision-free.
     pub fn first_contact(&self, robot: &RobotModel, poses: &LinkPoses) -> Option<Contact> {
-        let mut near = vec![false; self.obstacles.len()];
+        // Up to 16 obstacles without a heap allocation (a state check runs ~10⁵ times a plan).
+        let mut near_small = [false; 16];
+        let mut near_heap = Vec::new();
+        let near: &mut [bool] = if self.obstacles.len() <= 16 {
+            &mut near_small[..self.obstacles.len()]
+        } else {
+            near_heap.resize(self.obstacles.len(), false);
+            &mut near_heap
+        };
         for (l, link) in robot.links().iter().enumerate() {
             let w = poses.world_from_link(l);
             // Obstacles that the link's enclosing sphere reaches (one distance per link and
             // obstacle; its shapes are tested only against those).
             let (lc, lr) = poses.link_bound_in_world(l);
             for (flag, o) in near.iter_mut().zip(&self.obstacles) {
-                *flag = o.obstacle.signed_distance(&lc) <= lr;
+                *flag = o.signed_distance(&lc) <= lr;
             }
             for (shape, &bc) in link.shapes.iter().zip(poses.shape_centres_in_world(l)) {
                 let br = shape.bounding_sphere_in_link().1;
@@ -224,7 +247,7 @@ impl CollisionWorld {
                         continue;
                     }
                     let hit = match shape.geometry {
-                        Geometry::Sphere { radius_m } => o.obstacle.signed_distance(&bc) <= radius_m,
+                        Geometry::Sphere { radius_m } => o.signed_distance(&bc) <= radius_m,
                         _ => {
                             let (ps, lp) = shape.parry_shape();
                             parry3d_f64::query::intersection_test(

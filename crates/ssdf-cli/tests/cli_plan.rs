@@ -1,0 +1,64 @@
+//! `ssdf plan`'s candidate inflation: the proposed method's candidate is planned in a world of
+//! inflated spheres (default radii × 1.4), so every state of the candidate keeps that clearance
+//! — checked here independently, with the brute-force collision checker (no broad phase) at
+//! the motion checker's resolution — while the risk bound is still computed for the sensed
+//! radii (the path stays within its bound).
+
+mod common;
+use common::{fails_with, ok, ssdf};
+use ssdf_scene::{CollisionWorld, Problem};
+
+#[test]
+fn candidate_keeps_the_inflated_clearance() {
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-plan-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    let problem = dir.join("p.json");
+    ok(&ssdf(&["scene", "generate", "--seed", "3", "--out", problem.to_str().unwrap()]));
+    let out = dir.join("path.json");
+    let v: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
+        "plan",
+        "--problem",
+        problem.to_str().unwrap(),
+        "--model",
+        "oracle",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(v["inflation"], 0.4, "the default candidate inflation is recorded");
+    assert_eq!(v["status"], "solved", "{v}");
+    assert!(v["risk_bound"].as_f64().unwrap() <= 0.1 + 1e-12);
+    let p = Problem::read(&problem).unwrap();
+    let robot = p.robot.load().unwrap();
+    let inflated = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.4);
+    let candidate: Vec<Vec<f64>> = serde_json::from_value(v["candidate"].clone()).unwrap();
+    assert!(candidate.len() >= 2);
+    let mut poses = robot.new_poses();
+    for q in ssdf_scene::densify(&candidate, ssdf_scene::MOTION_RESOLUTION) {
+        robot.fk(&q, &mut poses).unwrap();
+        assert!(inflated.state_valid_brute_force(&robot, &poses), "candidate state {q:?} inside an inflated sphere");
+    }
+    // With radii × 2 the same candidate is not free everywhere on this problem: the check
+    // above is not vacuous.
+    let wider = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 1.0);
+    let touches = ssdf_scene::densify(&candidate, ssdf_scene::MOTION_RESOLUTION).iter().any(|q| {
+        robot.fk(q, &mut poses).unwrap();
+        !wider.state_valid_brute_force(&robot, &poses)
+    });
+    assert!(touches, "radii × 2 should touch the candidate somewhere (else the test proves nothing)");
+    fails_with(
+        &ssdf(&[
+            "plan",
+            "--problem",
+            problem.to_str().unwrap(),
+            "--candidate-inflation=-0.1",
+            "--out",
+            dir.join("x.json").to_str().unwrap(),
+        ]),
+        "--candidate-inflation",
+    );
+    assert!(!dir.join("x.json").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
