@@ -155,9 +155,20 @@ pub struct Row {
     #[serde(default = "nan")]
     pub approach_m: f64,
     /// Proposed: the kept Alg. 1 run started from the goal (`PlanDirection`); false for the
-    /// baselines. (Last CSV column.)
+    /// baselines.
     #[serde(default)]
     pub reversed: bool,
+    /// Proposed: the sphere inflation its candidates were planned with (the asked one, or less
+    /// where the start or goal touches the inflated spheres, see `ssdf_plan::candidate_world`);
+    /// the baselines: their own inflation.
+    #[serde(default)]
+    pub candidate_inflation: f64,
+    /// Proposed: Monte-Carlo collision probability of the goal configuration alone (the same
+    /// samples and seed as the paths'); above Δ, no path ending at that configuration is within
+    /// Δ (a path reaching the goal pose in another arm configuration may be). NaN for the
+    /// baselines. (Last CSV column.)
+    #[serde(default = "nan")]
+    pub goal_risk: f64,
 }
 
 fn nan() -> f64 {
@@ -237,6 +248,8 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             goal_error_m: f64::NAN,
             approach_m: f64::NAN,
             reversed: false,
+            candidate_inflation: inf,
+            goal_risk: f64::NAN,
         });
     }
     if let (true, Some(model)) = (s.proposed, model) {
@@ -259,6 +272,8 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             goal_error_m: f64::NAN,
             approach_m: f64::NAN,
             reversed: false,
+            candidate_inflation: f64::NAN,
+            goal_risk: mc_risk(robot, &p.noise_free, &spheres, sigma, std::slice::from_ref(&p.goal), &mc).risk,
         };
         if let Some(tip) = robot.tip_link() {
             let mut poses = robot.new_poses();
@@ -271,7 +286,9 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
                 direction: s.direction,
                 ..Default::default()
             };
-            let world0 = CollisionWorld::new(&p.noise_free, &spheres, s.candidate_inflation);
+            let (world0, used_inflation) =
+                ssdf_plan::candidate_world(robot, &p.noise_free, &spheres, &p.start, &p.goal, s.candidate_inflation);
+            row.candidate_inflation = used_inflation;
             let approach = (s.approach_m > 0.0)
                 .then(|| ssdf_plan::ApproachSettings { distance_m: s.approach_m, ..Default::default() });
             let problem = SafePlanProblem {
@@ -288,7 +305,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let rrt = RrtSettings::default();
             // The 0 % baseline's path is the straight candidate (same seed, same world); without
             // it (baselines skipped or failed) the planner plans its own.
-            let first = candidate0.as_ref().filter(|_| s.candidate_inflation == 0.0).map(|(c, _)| &c[..]);
+            let first = candidate0.as_ref().filter(|_| used_inflation == 0.0).map(|(c, _)| &c[..]);
             let options = CandidateOptions {
                 first,
                 seed: s.seed,
@@ -352,14 +369,15 @@ pub const PAPER_TABLE: [(&str, &str); 5] = [
     ("proposed", "2.16 ± 0.60 | 6.93 ± 2.26 | 0.01 ± 0.02 | 150.63 ± 55.38"),
 ];
 
-/// Writes raw.csv, summary.md, risk_cdf.png and calibration.png into `dir`.
-pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), BenchError> {
+/// Writes raw.csv, summary.md, risk_cdf.png and calibration.png into `dir`; `risk_budget` is
+/// the proposed planner's Δ (for the summary's goal-risk line).
+pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -> Result<(), BenchError> {
     let werr = |p: &Path, e: String| BenchError::Write { path: p.display().to_string(), message: e };
-    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m,reversed\n");
+    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk\n");
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6},{}",
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6},{},{:.6},{:.6}",
             r.problem,
             r.method,
             r.status,
@@ -377,7 +395,9 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
             r.seed,
             r.goal_error_m,
             r.approach_m,
-            r.reversed
+            r.reversed,
+            r.candidate_inflation,
+            r.goal_risk
         );
     }
     let p = dir.join("raw.csv");
@@ -450,6 +470,33 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str) -> Result<(), Bench
                 approached.len(),
                 prop.len(),
                 prop.iter().filter(|r| r.approach_m.is_finite() && r.success).count()
+            );
+        }
+        let goals: Vec<f64> = prop.iter().map(|r| r.goal_risk).filter(|g| g.is_finite()).collect();
+        if !goals.is_empty() {
+            let _ = writeln!(
+                md,
+                "Goal configurations whose own Monte-Carlo risk is within the budget Δ = {risk_budget}: {} of {} (a path ending at the goal configuration cannot solve the others within Δ; one reaching the goal pose in another arm configuration may); median goal risk {:.4}.",
+                goals.iter().filter(|&&g| g <= risk_budget).count(),
+                goals.len(),
+                percentile(&goals, 0.5)
+            );
+        }
+        // Inflation the candidates were planned with (less than asked where an endpoint
+        // touches the inflated spheres).
+        let mut used: Vec<(f64, usize)> = Vec::new();
+        for r in prop.iter().filter(|r| r.candidate_inflation.is_finite()) {
+            match used.iter_mut().find(|(v, _)| *v == r.candidate_inflation) {
+                Some(e) => e.1 += 1,
+                None => used.push((r.candidate_inflation, 1)),
+            }
+        }
+        used.sort_by(|a, b| b.0.total_cmp(&a.0));
+        if !used.is_empty() {
+            let _ = writeln!(
+                md,
+                "Candidate sphere inflation used: {} (less than asked where the start or goal touches the inflated spheres).",
+                used.iter().map(|(v, n)| format!("{v} on {n}")).collect::<Vec<_>>().join(", ")
             );
         }
         let reversed = prop.iter().filter(|r| r.reversed).count();

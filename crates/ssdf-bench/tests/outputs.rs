@@ -21,6 +21,8 @@ fn row(problem: &str, method: &str, success: bool, risk: f64, bound: f64, goal_e
         goal_error_m,
         approach_m: if method == "proposed" && problem != "c" { 0.2 } else { f64::NAN },
         reversed: method == "proposed" && problem != "b",
+        candidate_inflation: if method == "proposed" && problem == "a" { 0.4 } else { 0.0 },
+        goal_risk: f64::NAN,
     }
 }
 
@@ -44,7 +46,10 @@ fn summary_and_csv_hold_the_rows_statistics() {
         r.time_total_s = t;
         r.time_safe_s = s;
     }
-    write_outputs(&dir, &rows, "test header").unwrap();
+    // Goal risks of the proposed rows: 0.05, 0.2, NaN (unknown) → 1 of 2 within Δ = 0.1.
+    rows[4].goal_risk = 0.05;
+    rows[5].goal_risk = 0.2;
+    write_outputs(&dir, &rows, "test header", 0.1).unwrap();
     let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     // Solved inflated_0 risks 0.2, 0.4, 0.9: mean 0.5, population sd √(0.26/3) = 0.294.
     assert!(md.contains("| inflated_0 | 3/4 |"), "{md}");
@@ -67,12 +72,16 @@ fn summary_and_csv_hold_the_rows_statistics() {
     assert_eq!(lines.len(), 1 + rows.len());
     assert!(
         lines[0].starts_with("problem,method,status,success,")
-            && lines[0].ends_with(",seed,goal_error_m,approach_m,reversed")
+            && lines[0].ends_with(",seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk")
     );
     let c = lines.iter().find(|l| l.starts_with("c,proposed,")).expect("row c/proposed");
-    assert!(c.starts_with("c,proposed,infeasible,false,") && c.ends_with(",7,0.100000,NaN,true"), "{c}");
+    assert!(c.starts_with("c,proposed,infeasible,false,") && c.ends_with(",7,0.100000,NaN,true,0.000000,NaN"), "{c}");
     let b = lines.iter().find(|l| l.starts_with("b,proposed,")).expect("row b/proposed");
-    assert!(b.ends_with(",0.200000,false"), "{b}");
+    assert!(b.ends_with(",0.200000,false,0.000000,0.200000"), "{b}");
+    let a = lines.iter().find(|l| l.starts_with("a,proposed,")).expect("row a/proposed");
+    assert!(a.ends_with(",true,0.400000,0.050000"), "{a}");
+    assert!(md.contains("within the budget Δ = 0.1: 1 of 2 (a path ending at the goal configuration cannot solve the others within Δ; one reaching the goal pose in another arm configuration may); median goal risk 0.0500."), "{md}");
+    assert!(md.contains("Candidate sphere inflation used: 0.4 on 1, 0 on 2 "), "{md}");
     for f in ["risk_cdf.png", "calibration.png"] {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
     }

@@ -211,7 +211,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         settings.candidate_inflation,
         t0.elapsed().as_secs_f64()
     );
-    write_outputs(&a.out, &rows, &header)?;
+    write_outputs(&a.out, &rows, &header, a.risk)?;
     eprintln!(
         "wrote raw.csv, summary.md, risk_cdf.png, calibration.png to {} ({:.0} s)",
         a.out.display(),

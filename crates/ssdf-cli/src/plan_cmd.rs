@@ -188,7 +188,9 @@ pub struct PathFile {
     pub timings_s: BTreeMap<String, f64>,
     /// Method and settings.
     pub method: String,
-    /// Inflation used for the candidate / baseline.
+    /// Sphere inflation used: the baseline's, or the one the proposed method's candidates were
+    /// planned with (`--candidate-inflation`, or less where the start or goal touches the
+    /// inflated spheres).
     pub inflation: f64,
     /// Seed.
     pub seed: u64,
@@ -293,8 +295,13 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     let (p, robot) = load_problem(&a.problem)?;
     let t0 = Instant::now();
     let spheres = p.sphere_list();
-    let inflation = if a.method == Method::Inflated { a.inflation } else { a.candidate_inflation };
-    let world = CollisionWorld::new(&p.noise_free, &spheres, inflation);
+    // The proposed method's candidates: the asked inflation, or less where the start or the
+    // goal touches the inflated spheres (`candidate_world`); the path file records the one used.
+    let (world, inflation) = if a.method == Method::Inflated {
+        (CollisionWorld::new(&p.noise_free, &spheres, a.inflation), a.inflation)
+    } else {
+        ssdf_plan::candidate_world(&robot, &p.noise_free, &spheres, &p.start, &p.goal, a.candidate_inflation)
+    };
     let mut timings = BTreeMap::new();
     let mut file = PathFile {
         joint_names: robot.group_joint_names().iter().map(|s| s.to_string()).collect(),

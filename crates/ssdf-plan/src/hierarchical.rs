@@ -1056,6 +1056,33 @@ pub const ATTEMPT_APPROACH_SCALES: [f64; 3] = [1.0, 1.5, 0.6];
 /// (0.3 and 0.6 before a collision-check speed-up, which lowered the others by ~0.1–0.3 s).
 pub const CANDIDATE_INFLATION_DEFAULT: f64 = 0.4;
 
+/// The world the proposed planner's candidates are planned in: the sensed spheres with radii ×
+/// (1 + `inflation`), or, where the start or the goal configuration touches those inflated
+/// spheres (a grasp goal beside its object: 30 of MotionBenchMaker's 50 `table_pick` goals
+/// at 0.4, 16 even at 0), half that inflation, then none. Returns the world and the inflation
+/// used. Inflation is a preference for clearance, never a reason to find no candidate: with 0
+/// the endpoints may still be invalid, and RRT-Connect reports that.
+pub fn candidate_world(
+    robot: &RobotModel,
+    noise_free: &[ssdf_scene::Obstacle],
+    spheres: &[([f64; 3], f64)],
+    start: &[f64],
+    goal: &[f64],
+    inflation: f64,
+) -> (ssdf_scene::CollisionWorld, f64) {
+    let mut poses = robot.new_poses();
+    for inf in [inflation, 0.5 * inflation] {
+        if inf <= 0.0 {
+            break;
+        }
+        let w = ssdf_scene::CollisionWorld::new(noise_free, spheres, inf);
+        if w.config_valid(robot, start, &mut poses) && w.config_valid(robot, goal, &mut poses) {
+            return (w, inf);
+        }
+    }
+    (ssdf_scene::CollisionWorld::new(noise_free, spheres, 0.0), 0.0)
+}
+
 /// An approach's states (pre-grasp first, goal last) and its tip travel (m).
 type ApproachLine = (Vec<Vec<f64>>, f64);
 
@@ -1092,6 +1119,7 @@ pub struct CandidatesOutcome {
 /// [`crate::approach`], attempt k with the length scaled by [`ATTEMPT_APPROACH_SCALES`]`[k % 3]`;
 /// a candidate straight to the goal (`first`, or planned here with `seed`) is used only where
 /// the approach cannot be built or the first attempt finds no route to the pre-grasp state.
+/// An RRT-Connect run that times out ends the attempts.
 pub fn plan_safe_candidates(
     p: &SafePlanProblem,
     c: &CandidateOptions,
@@ -1116,7 +1144,14 @@ pub fn plan_safe_candidates(
         *extra += out.plan_time_s + out.simplify_time_s;
         ((out.status == crate::RrtStatus::Solved).then_some(out.path), out.status)
     };
+    let mut tried = 0;
     for k in 0..c.max_attempts.max(1) {
+        // An RRT-Connect run that hit its time limit ends the attempts: the next seeds face the
+        // same scene (MotionBenchMaker table_pick scene 25 spent 6 × 10 s without this).
+        if last_status == crate::RrtStatus::Timeout {
+            break;
+        }
+        tried = k + 1;
         let s = c.seed + k as u64;
         let slot = k % ATTEMPT_APPROACH_SCALES.len();
         let states = match c.approach {
@@ -1221,7 +1256,7 @@ pub fn plan_safe_candidates(
             safe_time_s: 0.0,
         }
     });
-    b.attempts = if b.candidate.is_empty() { 0 } else { c.max_attempts.max(1) };
+    b.attempts = if b.candidate.is_empty() { 0 } else { tried };
     b.extra_candidate_time_s = extra;
     b.safe_time_s = safe;
     b
