@@ -58,16 +58,17 @@ pub struct BenchArgs {
     #[arg(long, conflicts_with = "no_proposed")]
     no_baselines: bool,
     /// Margin (m) subtracted from the network's distances in the proposed planner (its own error
-    /// near contact; default 0.02, or 0 with `--model oracle`; 0 = the paper's formulation).
+    /// near contact; default 0 = the paper's formulation, see `ssdf plan --model-margin`).
     #[arg(long)]
     model_margin: Option<f64>,
-    /// How the proposed planner adds up waypoint risks (auto: chain with `--model oracle`,
-    /// boole with a network; chain: Hunter's bound; boole: the paper's sum).
+    /// How the proposed planner adds up waypoint risks (auto = chain: Hunter's bound; boole:
+    /// the paper's sum).
     #[arg(long, value_enum, default_value_t = crate::plan_cmd::AccountingArg::Auto)]
     risk_accounting: crate::plan_cmd::AccountingArg,
-    /// Which end of each candidate the proposed planner starts from (both: from the goal back,
-    /// then from the start where that fails; see `ssdf plan --direction`).
-    #[arg(long, value_enum, default_value_t = crate::plan_cmd::DirectionArg::Both)]
+    /// Which end of each candidate the proposed planner starts from (auto: reverse with a
+    /// network, both with `--model oracle`; both: from the goal back, then from the start where
+    /// that fails; see `ssdf plan --direction`).
+    #[arg(long, value_enum, default_value_t = crate::plan_cmd::DirectionArg::Auto)]
     direction: crate::plan_cmd::DirectionArg,
     /// Alg. 1 attempts for the proposed planner, until one is solved: attempt k plans a fresh
     /// RRT-Connect candidate (seed + k) ending with the straight approach at 1, 1.5, 0.6 × the
@@ -129,15 +130,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
         seed: a.seed,
         proposed: !a.no_proposed,
         inflations: if a.no_baselines { Vec::new() } else { BenchSettings::default().inflations },
-        model_margin_m: a.model_margin.unwrap_or(if a.model.as_deref() == Some(std::path::Path::new("oracle")) {
-            0.0
-        } else {
-            BenchSettings::default().model_margin_m
-        }),
-        risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(std::path::Path::new("oracle"))),
+        model_margin_m: a.model_margin.unwrap_or(BenchSettings::default().model_margin_m),
+        risk_accounting: a.risk_accounting.setting(),
         candidates: a.candidates,
         approach_m: a.approach,
-        direction: a.direction.setting(),
+        direction: a.direction.setting(a.model.as_deref() == Some(std::path::Path::new("oracle"))),
         candidate_inflation: a.candidate_inflation,
     };
     if !(settings.candidate_inflation.is_finite() && settings.candidate_inflation >= 0.0) {

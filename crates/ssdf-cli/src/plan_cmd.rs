@@ -40,9 +40,10 @@ pub enum BoundArg {
 /// How waypoint risks add up to the path bound.
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum AccountingArg {
-    /// `chain` with `--model oracle`, `boole` with a network (measured on the paper set,
-    /// docs/RESULTS.md: the chain's tighter bound solves 19 of 50 with exact distances, but
-    /// with the shipped network it lets the path into regions where the network errs).
+    /// `chain`, for every model (kept as the default's name for scripts that pass it). Until
+    /// the stage-5 weights it meant `boole` with a network; measured on the paper set
+    /// (docs/RESULTS.md point 4): with the stage-5 network, no margin and `--direction
+    /// reverse`, chain solves 16 of 50 with every solved path within its bound, boole none.
     Auto,
     /// Hunter's bound along the path: a sphere seen at consecutive waypoints and by several
     /// links is counted once.
@@ -52,12 +53,11 @@ pub enum AccountingArg {
 }
 
 impl AccountingArg {
-    /// The planner's setting; `oracle`: whether the distance model is the exact geometry.
-    pub fn setting(self, oracle: bool) -> RiskAccounting {
+    /// The planner's setting.
+    pub fn setting(self) -> RiskAccounting {
         match self {
-            AccountingArg::Auto if oracle => RiskAccounting::Chain,
-            AccountingArg::Auto | AccountingArg::Boole => RiskAccounting::Boole,
-            AccountingArg::Chain => RiskAccounting::Chain,
+            AccountingArg::Auto | AccountingArg::Chain => RiskAccounting::Chain,
+            AccountingArg::Boole => RiskAccounting::Boole,
         }
     }
 }
@@ -65,6 +65,12 @@ impl AccountingArg {
 /// Which end Alg. 1 starts from (see `ssdf_plan::PlanDirection`).
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum DirectionArg {
+    /// `reverse` with a network, `both` with `--model oracle`. Measured on the paper set
+    /// (docs/RESULTS.md point 4): with the stage-5 network, forward runs after a failed reverse
+    /// run solve 1 more problem (17 instead of 16 of 50) but end 14 of their partial paths above
+    /// their bound (the network errs where they stop, in the grasp's clutter) and double the
+    /// p95 time; reverse alone: 1 of 47 partial paths, marginally.
+    Auto,
     /// From the goal back to the start, then (if that fails) from the start, on each candidate.
     Both,
     /// From the goal configuration back along the candidate to the start configuration.
@@ -74,9 +80,11 @@ pub enum DirectionArg {
 }
 
 impl DirectionArg {
-    /// The planner's setting.
-    pub fn setting(self) -> ssdf_plan::PlanDirection {
+    /// The planner's setting; `oracle`: whether the distance model is the exact geometry.
+    pub fn setting(self, oracle: bool) -> ssdf_plan::PlanDirection {
         match self {
+            DirectionArg::Auto if oracle => ssdf_plan::PlanDirection::Both,
+            DirectionArg::Auto => ssdf_plan::PlanDirection::Reverse,
             DirectionArg::Both => ssdf_plan::PlanDirection::Both,
             DirectionArg::Reverse => ssdf_plan::PlanDirection::Reverse,
             DirectionArg::Forward => ssdf_plan::PlanDirection::Forward,
@@ -120,8 +128,9 @@ pub struct PlanArgs {
     risk_accounting: AccountingArg,
     /// Which end of each candidate Alg. 1 starts from: `both` = from the goal back to the
     /// start and, where that fails, from the start (measured with exact geometry on the paper
-    /// set: forward 41 of 50 solved, both 49; docs/RESULTS.md).
-    #[arg(long, value_enum, default_value_t = DirectionArg::Both)]
+    /// set: forward 41 of 50 solved, both 49; docs/RESULTS.md); `auto` = `reverse` with a
+    /// network, `both` with `--model oracle`.
+    #[arg(long, value_enum, default_value_t = DirectionArg::Auto)]
     direction: DirectionArg,
     /// Waypoint spacing of the densified candidate (rad).
     #[arg(long)]
@@ -140,7 +149,7 @@ pub struct PlanArgs {
     #[arg(long)]
     candidate_weight: Option<f64>,
     /// Margin (m) subtracted from the network's distances: its own error near contact (default
-    /// 0.02; 0 = the paper's formulation).
+    /// 0 = the paper's formulation; the network's σ already widens where it errs).
     #[arg(long)]
     model_margin: Option<f64>,
     /// Seed of the candidate planner.
@@ -224,7 +233,7 @@ impl PlanArgs {
             candidate_inflation: ssdf_plan::CANDIDATE_INFLATION_DEFAULT,
             risk_bound: BoundArg::Exact,
             risk_accounting: AccountingArg::Auto,
-            direction: DirectionArg::Both,
+            direction: DirectionArg::Auto,
             spacing: None,
             trust_region: None,
             risk_weight: None,
@@ -269,14 +278,9 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
         candidate_weight: a.candidate_weight.unwrap_or(d.candidate_weight),
-        risk_accounting: a.risk_accounting.setting(a.model.as_deref() == Some(Path::new("oracle"))),
-        direction: a.direction.setting(),
-        // The oracle's distances are exact: no model-error margin unless asked for.
-        model_margin_m: a.model_margin.unwrap_or(if a.model.as_deref() == Some(Path::new("oracle")) {
-            0.0
-        } else {
-            d.model_margin_m
-        }),
+        risk_accounting: a.risk_accounting.setting(),
+        direction: a.direction.setting(a.model.as_deref() == Some(Path::new("oracle"))),
+        model_margin_m: a.model_margin.unwrap_or(d.model_margin_m),
         ..d
     };
     settings.validate().context(
@@ -414,4 +418,21 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         );
     }
     Ok(file)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The defaults measured in docs/RESULTS.md point 4: chain accounting for every model;
+    /// from the goal back only with a network, both directions with exact geometry.
+    #[test]
+    fn auto_defaults_resolve_per_model() {
+        assert_eq!(AccountingArg::Auto.setting(), RiskAccounting::Chain);
+        assert_eq!(AccountingArg::Boole.setting(), RiskAccounting::Boole);
+        assert_eq!(DirectionArg::Auto.setting(false), ssdf_plan::PlanDirection::Reverse);
+        assert_eq!(DirectionArg::Auto.setting(true), ssdf_plan::PlanDirection::Both);
+        assert_eq!(DirectionArg::Forward.setting(false), ssdf_plan::PlanDirection::Forward);
+        assert_eq!(SafePlanSettings::default().model_margin_m, 0.0);
+    }
 }

@@ -83,10 +83,13 @@ pub struct SafePlanSettings {
     /// exact distances) but only as safe as the distance model near contact.
     pub risk_accounting: RiskAccounting,
     /// Subtracted from every network distance μ before its tail is taken (m): a margin for the
-    /// model's own error near contact, which the paper's bound assumes to be zero (0 = the
-    /// paper's formulation). Default 2 cm, the shipped network's error near objects on planned
-    /// paths; on the 50-problem paper set it cut partial paths whose Monte-Carlo risk exceeds
-    /// their bound from 13 to 3 of 47 (`docs/RESULTS.md`).
+    /// model's own error near contact, which the paper's bound assumes to be zero. Default 0,
+    /// the paper's formulation: the network's σ head already widens the tail where its μ errs
+    /// (σ² ≈ σ*² + error², `models/fetch/MODEL_CARD.md`), and with the stage-5 weights, chain
+    /// accounting and reverse planning every solved path of the paper set is within its bound
+    /// without a margin (16 of 50 solved), while 2 cm (the default until then, chosen for the
+    /// stage-1/2 weights, which erred by 2–10 cm near contact) solved none (`docs/RESULTS.md`
+    /// point 4).
     pub model_margin_m: f64,
     /// Culling threshold in units of σ_cull.
     pub cull_sigmas: f64,
@@ -140,7 +143,7 @@ impl Default for SafePlanSettings {
             goal_risk_weight: 1.0,
             bound: RiskBound::Exact,
             risk_accounting: RiskAccounting::Boole,
-            model_margin_m: 0.02,
+            model_margin_m: 0.0,
             cull_sigmas: 6.0,
             jacobian_tail: 1e-15,
             obstacle_margin_m: 0.01,
