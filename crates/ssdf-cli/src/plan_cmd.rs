@@ -69,7 +69,8 @@ pub enum DirectionArg {
     /// (docs/RESULTS.md point 4): with the stage-5 network, forward runs after a failed reverse
     /// run solve 1 more problem (17 instead of 16 of 50) but end 14 of their partial paths above
     /// their bound (the network errs where they stop, in the grasp's clutter) and double the
-    /// p95 time; reverse alone: 1 of 47 partial paths, marginally.
+    /// p95 time; reverse alone: 1 of its 47 returned paths above its bound, a partial one, by
+    /// 0.005.
     Auto,
     /// From the goal back to the start, then (if that fails) from the start, on each candidate.
     Both,
