@@ -1,5 +1,6 @@
 //! Criterion benchmarks of the network: one Adam training step on a batch of 512 rows (report
-//! rows/s = 512 / time), μ + σ + ∂μ/∂q for 200 and 1000 points (one configuration), and the
+//! rows/s = 512 / time), as one pass with the matrix products parallel and as the trainer's two
+//! single-threaded 256-row micro-batches, μ + σ + ∂μ/∂q for 200 and 1000 points (one configuration), and the
 //! forward pass alone for 1000 points as the baseline in the same run. Seeds fixed (0, 1).
 //!
 //! Run: `cargo bench -p ssdf-model --bench model`
@@ -42,6 +43,42 @@ fn bench(c: &mut Criterion) {
             }
             net.backward(&cache, &dm, &ds, &mut grads, threads);
             opt.update(&mut net, &grads);
+        })
+    });
+    // What `Trainer::run_epoch` does: the batch split into two 256-row micro-batches, each
+    // worker's forward and backward single-threaded, the gradients summed, one Adam step.
+    let half = rows / 2;
+    let (mut ca, mut cb) = (Cache::default(), Cache::default());
+    let (mut ga, mut gb) = (net.zero_grads(), net.zero_grads());
+    g.bench_function("adam_step_batch512_2x256_data_parallel", |b| {
+        b.iter(|| {
+            let (ia, ib) = input.split_at(half * d);
+            let netr = &net;
+            let (dma, dmb) = dm.split_at(half * 11);
+            let (dsa, dsb) = ds.split_at(half * 11);
+            rayon::join(
+                || {
+                    netr.forward(black_box(ia), half, &mut ca, 1);
+                    ga.layers.iter_mut().for_each(|(w, bb)| {
+                        w.fill(0.0);
+                        bb.fill(0.0)
+                    });
+                    netr.backward(&ca, dma, dsa, &mut ga, 1);
+                },
+                || {
+                    netr.forward(black_box(ib), rows - half, &mut cb, 1);
+                    gb.layers.iter_mut().for_each(|(w, bb)| {
+                        w.fill(0.0);
+                        bb.fill(0.0)
+                    });
+                    netr.backward(&cb, dmb, dsb, &mut gb, 1);
+                },
+            );
+            for ((wa, ba), (wb, bb)) in ga.layers.iter_mut().zip(&gb.layers) {
+                wa.iter_mut().zip(wb).for_each(|(x, y)| *x += y);
+                ba.iter_mut().zip(bb).for_each(|(x, y)| *x += y);
+            }
+            opt.update(&mut net, &ga);
         })
     });
     g.finish();
