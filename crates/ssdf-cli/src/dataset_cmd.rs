@@ -38,6 +38,10 @@ pub struct DatasetArgs {
     /// in a ball around a link shape, which favours the far end of a wide margin).
     #[arg(long)]
     near_uniform_in_distance: bool,
+    /// Near points for one link instead of --near, as LINK=N (repeatable), e.g.
+    /// --near-link gripper_link=300; LINK must be one of the robot's distance links.
+    #[arg(long, value_name = "LINK=N", value_parser = parse_link_count)]
+    near_link: Vec<(String, usize)>,
     /// |P_I|/K: inside points per link.
     #[arg(long, default_value_t = 20)]
     inside: usize,
@@ -52,6 +56,16 @@ pub struct DatasetArgs {
     seed: u64,
 }
 
+/// Parses `LINK=N` for `--near-link`.
+fn parse_link_count(s: &str) -> std::result::Result<(String, usize), String> {
+    let (name, n) = s.split_once('=').ok_or_else(|| format!("expected LINK=N, got '{s}'"))?;
+    let n: usize = n.trim().parse().map_err(|_| format!("'{n}' in '{s}' is not a non-negative whole number"))?;
+    if name.trim().is_empty() {
+        return Err(format!("no link name in '{s}'"));
+    }
+    Ok((name.trim().to_string(), n))
+}
+
 /// Runs `ssdf dataset`.
 pub fn run(a: DatasetArgs) -> Result<()> {
     let model = a.robot.load()?;
@@ -61,6 +75,7 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         n_near_per_link: a.near,
         near_margin_m: a.near_margin,
         near_uniform_in_distance: a.near_uniform_in_distance,
+        near_per_link_override: a.near_link.iter().cloned().collect(),
         n_inside_per_link: a.inside,
         n_noisy: a.noisy,
         sigma_m: a.sigma,
@@ -96,4 +111,18 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         h.shortfall
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_link_count;
+
+    #[test]
+    fn near_link_argument() {
+        assert_eq!(parse_link_count("gripper_link=300"), Ok(("gripper_link".to_string(), 300)));
+        for bad in ["gripper_link", "=3", "gripper_link=-1", "gripper_link=x"] {
+            let e = parse_link_count(bad).unwrap_err();
+            assert!(e.contains(bad) || e.contains("LINK=N"), "{bad}: {e}");
+        }
+    }
 }

@@ -55,6 +55,12 @@ pub struct DatasetSettings {
     /// uniform in the distance to the surface, so a wide margin still covers contact.
     #[serde(default)]
     pub near_uniform_in_distance: bool,
+    /// Near points per link for the links named here instead of `n_near_per_link` (link name
+    /// → count), e.g. more near the hand, whose distances decide a grasp's risk bound. Every
+    /// name must be one of the robot's distance links. Empty (the default) = the paper's
+    /// uniform count.
+    #[serde(default)]
+    pub near_per_link_override: std::collections::BTreeMap<String, usize>,
     /// Workspace box minimum corner (base frame, m).
     pub workspace_min_m: [f64; 3],
     /// Workspace box maximum corner (base frame, m).
@@ -74,6 +80,7 @@ impl Default for DatasetSettings {
             sigma_m: 0.02,
             near_margin_m: 0.03,
             near_uniform_in_distance: false,
+            near_per_link_override: Default::default(),
             // Covers the Fetch arm's reach around the base (shoulder ≈ 1 m high, reach ≈ 1.1 m).
             workspace_min_m: [-0.5, -1.1, 0.0],
             workspace_max_m: [1.3, 1.1, 1.9],
@@ -89,7 +96,12 @@ impl DatasetSettings {
         if self.n_configs == 0 {
             return bad("n_configs", "must be at least 1".into());
         }
-        if self.n_random + self.n_near_per_link + self.n_inside_per_link == 0 {
+        if self.n_random
+            + self.n_near_per_link
+            + self.n_inside_per_link
+            + self.near_per_link_override.values().sum::<usize>()
+            == 0
+        {
             return bad("n_random", "no points per configuration".into());
         }
         if self.n_noisy < 2 {
@@ -190,6 +202,13 @@ impl Dataset {
         let links = model.distance_links().to_vec();
         if links.is_empty() {
             return Err(ModelError::Settings { field: "robot", message: "the robot has no distance links".into() });
+        }
+        let names: Vec<&str> = links.iter().map(|&l| model.links()[l].name.as_str()).collect();
+        if let Some(bad) = settings.near_per_link_override.keys().find(|n| !names.contains(&n.as_str())) {
+            return Err(ModelError::Settings {
+                field: "near_per_link_override",
+                message: format!("'{bad}' is not one of the robot's distance links ({})", names.join(", ")),
+            });
         }
         let n = model.dof();
         let k = links.len();
@@ -330,7 +349,8 @@ fn one_config(
     let mut shortfall = 0;
     for &l in links {
         let shapes = &model.links()[l].shapes;
-        for (count, inside) in [(s.n_near_per_link, false), (s.n_inside_per_link, true)] {
+        let n_near = s.near_per_link_override.get(&model.links()[l].name).copied().unwrap_or(s.n_near_per_link);
+        for (count, inside) in [(n_near, false), (s.n_inside_per_link, true)] {
             for _ in 0..count {
                 let mut placed = false;
                 for _ in 0..2000 {
@@ -502,5 +522,37 @@ mod tests {
         assert!(Dataset::read(&p).unwrap_err().to_string().contains("signature"));
         std::fs::remove_dir_all(&dir).ok();
         assert!(DatasetSettings { sigma_m: -1.0, ..Default::default() }.validate().is_err());
+    }
+
+    /// `near_per_link_override`: the named link gets its own count of near points (rows per
+    /// configuration by counting, and that many rows within the margin of that link), and a
+    /// name that is not a distance link is refused.
+    #[test]
+    fn near_override_counts_and_unknown_names() {
+        let robot = RobotModel::fetch();
+        let mut s = DatasetSettings {
+            n_configs: 3,
+            n_random: 5,
+            n_near_per_link: 2,
+            n_inside_per_link: 1,
+            near_margin_m: 0.05,
+            ..Default::default()
+        };
+        s.near_per_link_override.insert("gripper_link".into(), 40);
+        let ds = Dataset::generate(&robot, &s, &|_| {}).unwrap();
+        let k = ds.n_links();
+        assert_eq!(k, 11);
+        for &c in &ds.header.rows_per_config {
+            assert_eq!(c as usize, 5 + 2 * (k - 1) + 40 + k);
+        }
+        let g = ds.header.link_names.iter().position(|n| n == "gripper_link").unwrap();
+        let n = ds.dof();
+        let near_gripper = (0..ds.header.n_rows)
+            .filter(|&r| (0.0..=0.05).contains(&ds.row(r)[n + 3 + g]) && ds.row(r)[n + 3 + g] > 0.0)
+            .count();
+        assert!(near_gripper >= 3 * 40, "{near_gripper} rows near the gripper");
+        s.near_per_link_override.insert("no_such_link".into(), 1);
+        let e = Dataset::generate(&robot, &s, &|_| {}).unwrap_err().to_string();
+        assert!(e.contains("no_such_link") && e.contains("distance links"), "{e}");
     }
 }
