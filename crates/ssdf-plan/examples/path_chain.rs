@@ -93,7 +93,7 @@ fn main() {
         if std::env::var("TOP").is_ok() {
             let mut top: Vec<(f64, usize, usize, f64, f64)> =
                 pn.iter().zip(&po).map(|(n, o)| (g(n.2) - g(o.2), n.0, n.1, n.2, o.2)).collect();
-            top.sort_by(|a, b| b.0.partial_cmp(&a.0).unwrap());
+            top.sort_by(|a, b| b.0.abs().partial_cmp(&a.0.abs()).unwrap());
             for (gap, si, k, xn, xo) in top.iter().take(3) {
                 println!("  wp {j} sphere {si} link {k}: tail gap {gap:.4}, x net {xn:.2}, x exact {xo:.2}");
             }

@@ -11,8 +11,10 @@
 //!
 //! Built one waypoint at a time, each new event i attaches to one parent p among the events
 //! already in the forest for the same sphere (its own link at the previous waypoint, the
-//! other links at the previous waypoint, or the links already placed at this waypoint), so the
-//! edges always form a forest and waypoint j adds Σ_i [P(A_i) − P(A_i ∩ A_p)] to the bound.
+//! other links at the previous waypoint, the links already placed at this waypoint, or, for
+//! each link, that link's most likely event of this sphere at any earlier waypoint — so a path
+//! that comes back to a sphere is not charged the whole approach again), so the edges always
+//! form a forest and waypoint j adds Σ_i [P(A_i) − P(A_i ∩ A_p)] to the bound.
 //!
 //! The joint law of two events of the same sphere: the sphere centre c ~ N(ĉ, σ²I₃) and each
 //! distance linearised in c, d_i(c) ≈ μ_i + n_iᵀ(c − ĉ) with n_i = ∇ₓμ_i (the network's own
@@ -188,6 +190,11 @@ const INTERSECTION_SAFETY: f64 = 1.0 - 1e-6;
 pub struct ChainBound {
     /// The previous waypoint's events, grouped by sphere.
     prev: HashMap<usize, Vec<ChainEvent>>,
+    /// Per sphere, for each link that has seen it, the most likely of that link's events at
+    /// the waypoints before: a parent for a later event of the same sphere when the path comes
+    /// back to it (a waypoint that swings towards a sphere, away and back again would
+    /// otherwise be charged the whole swing twice).
+    peaks: HashMap<usize, Vec<ChainEvent>>,
 }
 
 /// P(A_a ∩ A_b) from the events' margins and normals (0 without normals), never above the
@@ -226,6 +233,19 @@ impl ChainBound {
 
     /// Adds a proposed waypoint to the forest (it becomes the previous waypoint).
     pub fn accept(&mut self, pending: PendingWaypoint) {
+        for (s, evs) in &pending.0 {
+            let peaks = self.peaks.entry(*s).or_default();
+            for e in evs {
+                if e.p < NEGLIGIBLE_EVENT {
+                    continue;
+                }
+                match peaks.iter_mut().find(|p| p.link == e.link) {
+                    Some(p) if p.p >= e.p => {}
+                    Some(p) => *p = *e,
+                    None => peaks.push(*e),
+                }
+            }
+        }
         self.prev = pending.0;
     }
 
@@ -242,12 +262,18 @@ impl ChainBound {
             let evs = by_sphere.get_mut(&s).expect("key from the map");
             evs.sort_by(|a, b| b.p.total_cmp(&a.p).then(a.link.cmp(&b.link)));
             let prev = self.prev.get(&s).map(Vec::as_slice).unwrap_or(&[]);
+            let peaks = self.peaks.get(&s).map(Vec::as_slice).unwrap_or(&[]);
             for i in 0..evs.len() {
                 if evs[i].p < NEGLIGIBLE_EVENT {
                     total += evs[i].p; // counted in full: not worth a parent
                     continue;
                 }
-                let best = prev.iter().chain(&evs[..i]).map(|p| intersection(&evs[i], p)).fold(0.0, f64::max);
+                let best = prev
+                    .iter()
+                    .chain(peaks)
+                    .chain(&evs[..i])
+                    .map(|p| intersection(&evs[i], p))
+                    .fold(0.0, f64::max);
                 total += (evs[i].p - best).max(0.0);
             }
         }
@@ -344,6 +370,39 @@ mod tests {
         assert!(bound >= p - 4.0 * se, "chain bound {bound} below the union probability {p} ± {se}");
         assert!(bound < 0.5 * boole, "chain {bound} vs Boole {boole}");
         assert!(bound < 1.6 * p, "chain {bound} should be close to the union {p}");
+    }
+
+    /// A path that swings towards a sphere, away and back, five times, with the same normal each
+    /// time it is near: the swings are one event repeated, so the union is about the tail of
+    /// the nearest approach. The bound must cover the union (Monte-Carlo) and, with the
+    /// earlier peaks as parents, stay close to it — charged only by the previous waypoint, it
+    /// would count every swing again (≈ 5× the union).
+    #[test]
+    fn chain_bound_returns_to_a_sphere_without_paying_twice() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut waypoints: Vec<Vec<ChainEvent>> = Vec::new();
+        for j in 0..20 {
+            // Near (x = 2) at even waypoints, far (x = 6) at odd ones; the far side faces
+            // another way.
+            let (x, n) = if j % 2 == 0 { (2.0, [1.0, 0.0, 0.0]) } else { (6.0, [0.0, 1.0, 0.0]) };
+            waypoints.push(vec![ChainEvent { sphere: 0, link: 0, x, p: phi_cdf(-x), normal: Some(n) }]);
+        }
+        let mut chain = ChainBound::new();
+        let bound: f64 = waypoints.iter().map(|e| chain.commit(e)).sum();
+        let samples = 400_000;
+        let mut hits = 0usize;
+        for _ in 0..samples {
+            let c: [f64; 3] = std::array::from_fn(|_| standard_normal(&mut rng));
+            let hit = waypoints.iter().flatten().any(|e| {
+                let n = e.normal.unwrap();
+                n[0] * c[0] + n[1] * c[1] + n[2] * c[2] < -e.x
+            });
+            hits += hit as usize;
+        }
+        let p = hits as f64 / samples as f64;
+        let se = (p * (1.0 - p) / samples as f64).sqrt();
+        assert!(bound >= p - 4.0 * se, "chain bound {bound} below the union probability {p} ± {se}");
+        assert!(bound < 1.2 * p, "chain {bound} should be close to the union {p}");
     }
 
     fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
