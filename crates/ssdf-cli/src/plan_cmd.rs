@@ -45,9 +45,12 @@ pub enum AccountingArg {
     /// (docs/RESULTS.md point 4): with the stage-5 network, no margin and `--direction
     /// reverse`, chain solves 16 of 50 with every solved path within its bound, boole none.
     Auto,
-    /// Hunter's bound along the path: a sphere seen at consecutive waypoints and by several
-    /// links is counted once.
+    /// Hunter's bound along the path: a sphere seen at consecutive waypoints, by several
+    /// links, or again after the path swung away from it, is counted once.
     Chain,
+    /// `chain` with parents only at the previous and the current waypoint (the form before
+    /// 2026-12-15): a path that swings back to a sphere pays its approach again.
+    ChainPrevious,
     /// The paper's Boole sum over waypoints, links and spheres.
     Boole,
 }
@@ -58,6 +61,7 @@ impl AccountingArg {
         match self {
             AccountingArg::Auto | AccountingArg::Chain => RiskAccounting::Chain,
             AccountingArg::Boole => RiskAccounting::Boole,
+            AccountingArg::ChainPrevious => RiskAccounting::ChainPrevious,
         }
     }
 }

@@ -195,6 +195,9 @@ pub struct ChainBound {
     /// back to it (a waypoint that swings towards a sphere, away and back again would
     /// otherwise be charged the whole swing twice).
     peaks: HashMap<usize, Vec<ChainEvent>>,
+    /// Whether `peaks` are parent candidates ([`ChainBound::new`]) or only the previous and
+    /// the current waypoint's events ([`ChainBound::previous_only`]).
+    use_peaks: bool,
 }
 
 /// P(A_a ∩ A_b) from the events' margins and normals (0 without normals), never above the
@@ -207,9 +210,17 @@ fn intersection(a: &ChainEvent, b: &ChainEvent) -> f64 {
 }
 
 impl ChainBound {
-    /// A bound with no waypoints yet.
+    /// A bound with no waypoints yet; parents among the previous waypoint's events, this
+    /// waypoint's and each link's most likely earlier event of the sphere.
     pub fn new() -> Self {
-        Self::default()
+        Self { use_peaks: true, ..Self::default() }
+    }
+
+    /// A bound with no waypoints yet whose parents are only the previous and the current
+    /// waypoint's events (the form used until 2026-12-15; looser on paths that come back to a
+    /// sphere).
+    pub fn previous_only() -> Self {
+        Self { use_peaks: false, ..Self::default() }
     }
 
     /// What a waypoint with `events` would add to the path bound (Σ P(A_i) − P(A_i ∩ A_parent)),
@@ -233,7 +244,7 @@ impl ChainBound {
 
     /// Adds a proposed waypoint to the forest (it becomes the previous waypoint).
     pub fn accept(&mut self, pending: PendingWaypoint) {
-        for (s, evs) in &pending.0 {
+        for (s, evs) in pending.0.iter().filter(|_| self.use_peaks) {
             let peaks = self.peaks.entry(*s).or_default();
             for e in evs {
                 if e.p < NEGLIGIBLE_EVENT {
@@ -262,18 +273,14 @@ impl ChainBound {
             let evs = by_sphere.get_mut(&s).expect("key from the map");
             evs.sort_by(|a, b| b.p.total_cmp(&a.p).then(a.link.cmp(&b.link)));
             let prev = self.prev.get(&s).map(Vec::as_slice).unwrap_or(&[]);
-            let peaks = self.peaks.get(&s).map(Vec::as_slice).unwrap_or(&[]);
+            let peaks = if self.use_peaks { self.peaks.get(&s).map(Vec::as_slice).unwrap_or(&[]) } else { &[] };
             for i in 0..evs.len() {
                 if evs[i].p < NEGLIGIBLE_EVENT {
                     total += evs[i].p; // counted in full: not worth a parent
                     continue;
                 }
-                let best = prev
-                    .iter()
-                    .chain(peaks)
-                    .chain(&evs[..i])
-                    .map(|p| intersection(&evs[i], p))
-                    .fold(0.0, f64::max);
+                let best =
+                    prev.iter().chain(peaks).chain(&evs[..i]).map(|p| intersection(&evs[i], p)).fold(0.0, f64::max);
                 total += (evs[i].p - best).max(0.0);
             }
         }
@@ -403,6 +410,9 @@ mod tests {
         let se = (p * (1.0 - p) / samples as f64).sqrt();
         assert!(bound >= p - 4.0 * se, "chain bound {bound} below the union probability {p} ± {se}");
         assert!(bound < 1.2 * p, "chain {bound} should be close to the union {p}");
+        let mut old = ChainBound::previous_only();
+        let loose: f64 = waypoints.iter().map(|e| old.commit(e)).sum();
+        assert!(loose > 5.0 * p, "previous-only parents pay every swing: {loose} vs union {p}");
     }
 
     fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {

@@ -219,6 +219,10 @@ pub enum RiskAccounting {
     /// its full Boole sum Σ_kr G(x_kr) ≤ the remaining budget, which is at least the increment,
     /// so the path bound stays ≤ Δ.
     Chain,
+    /// [`RiskAccounting::Chain`] with parents only among the previous and the current
+    /// waypoint's events ([`ChainBound::previous_only`]): looser where a path comes back to a
+    /// sphere.
+    ChainPrevious,
 }
 
 /// Which end of the candidate Alg. 1 starts from.
@@ -464,7 +468,7 @@ impl Planner<'_> {
         }
         let fresh_risk = boole_sum(&pairs, bound, &vec![0.0; n]) + culled_mass;
         let events =
-            if self.s.risk_accounting == RiskAccounting::Chain { self.events(q, &kept, &pairs) } else { Vec::new() };
+            if self.s.risk_accounting == RiskAccounting::Boole { Vec::new() } else { self.events(q, &kept, &pairs) };
         Step { pairs, culled_mass, fresh_risk, events }
     }
 
@@ -679,7 +683,7 @@ impl Ledger {
         let (fresh, pending) = match self.mode {
             // Alg. 1 as written: the larger of the linearised and the fresh Boole sum.
             RiskAccounting::Boole => (ev.fresh_risk.max(waypoint_risk[last]), None),
-            RiskAccounting::Chain => {
+            RiskAccounting::Chain | RiskAccounting::ChainPrevious => {
                 let (inc, pending) = self.chain.propose(&ev.events);
                 (inc + ev.culled_mass, Some(pending))
             }
@@ -779,7 +783,12 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
     let mut path = vec![q.clone()];
     let mut waypoint_risk = vec![0.0];
     let mut spent = 0.0;
-    let mut ledger = Ledger { chain: ChainBound::new(), mode: settings.risk_accounting, budget: settings.risk_budget };
+    let chain = if settings.risk_accounting == RiskAccounting::ChainPrevious {
+        ChainBound::previous_only()
+    } else {
+        ChainBound::new()
+    };
+    let mut ledger = Ledger { chain, mode: settings.risk_accounting, budget: settings.risk_budget };
     let mut ccik_times = Vec::new();
     let mut pairs_total = 0usize;
     let d_diag = [
@@ -893,7 +902,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         // waypoint's own (already paid) sum; the fresh settlement below enforces the budget.
         let carry = match settings.risk_accounting {
             RiskAccounting::Boole => 0.0,
-            RiskAccounting::Chain => cur.fresh_risk - cur.culled_mass,
+            RiskAccounting::Chain | RiskAccounting::ChainPrevious => cur.fresh_risk - cur.culled_mass,
         };
         let budget = ((remaining + carry) * shrink.max(0.25) - cur.culled_mass).max(0.0);
         let prob = CcikProblem {
