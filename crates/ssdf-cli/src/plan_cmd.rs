@@ -43,7 +43,9 @@ pub enum AccountingArg {
     /// `chain`, for every model (kept as the default's name for scripts that pass it). Until
     /// the stage-5 weights it meant `boole` with a network; measured on the paper set
     /// (docs/RESULTS.md point 4): with the stage-5 network, no margin and `--direction
-    /// reverse`, chain solves 16 of 50 with every solved path within its bound, boole none.
+    /// reverse`, chain-previous solves 16 of 50 with every solved path within its bound, boole
+    /// none; with the stage-7 network chain solves 35 (2 above their bound), chain-previous 20
+    /// (1 above); with exact distances chain solves 50 of 50, all within their bound.
     Auto,
     /// Hunter's bound along the path: a sphere seen at consecutive waypoints, by several
     /// links, or again after the path swung away from it, is counted once.

@@ -79,8 +79,9 @@ pub struct SafePlanSettings {
     /// Per-pair risk bound.
     pub bound: RiskBound,
     /// How the waypoints' risks add up to the path bound. Default: the paper's Boole sum;
-    /// [`RiskAccounting::Chain`] is tighter (1.6× the Monte-Carlo risk instead of 5–8× with
-    /// exact distances) but only as safe as the distance model near contact.
+    /// [`RiskAccounting::Chain`] is tighter (1.8× the Monte-Carlo risk instead of 5–8× with
+    /// exact distances, median over the paper set) but only as safe as the distance model near
+    /// contact.
     pub risk_accounting: RiskAccounting,
     /// Subtracted from every network distance μ before its tail is taken (m): a margin for the
     /// model's own error near contact, which the paper's bound assumes to be zero. Default 0,
