@@ -534,8 +534,9 @@ impl Trainer {
         // The gradient is the batch's (a sum over rows), so this is the same step as one
         // pass over the whole batch up to floating-point summation order; on 2 cores it ran
         // 1.6× the rows/s of one pass with the matrix products themselves parallel (the
-        // products at 512 × 256 are too small to split well), and the split does not depend
-        // on the number of threads, so a run is reproducible across machines.
+        // products at 512 × 256 are too small to split well). The split depends on the batch
+        // size only, not on the number of threads, and the gradients are summed in a fixed
+        // order.
         let bs = self.settings.batch_size;
         let n_workers = bs.div_ceil(MICRO_BATCH_ROWS).max(1);
         let inner_threads = (threads / n_workers).max(1);
