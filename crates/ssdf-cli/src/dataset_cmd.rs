@@ -45,7 +45,9 @@ pub struct DatasetArgs {
     /// |P_I|/K: inside points per link.
     #[arg(long, default_value_t = 20)]
     inside: usize,
-    /// |NS|: noisy samples per distance.
+    /// |NS|: noisy samples per distance (the paper: 50). Only their mean and variance are
+    /// stored; above 256 those two are drawn from their exact joint law, so a large |NS| (less
+    /// label noise: the mean's is σ/√|NS|) costs nothing extra.
     #[arg(long, default_value_t = 50)]
     noisy: usize,
     /// σ of the distance noise (m).
@@ -83,7 +85,9 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         ..Default::default()
     };
     settings.validate()?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
+    if a.out.exists() && !a.out.is_dir() {
+        anyhow::bail!("--out: {} exists and is not a folder", a.out.display());
+    }
     let bar = ProgressBar::new(settings.n_configs as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} configurations ({eta} left)")
@@ -95,6 +99,9 @@ pub fn run(a: DatasetArgs) -> Result<()> {
     let ds = Dataset::generate(&model, &settings, &|done| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     let secs = t0.elapsed().as_secs_f64();
+    // Created only now, so a refused request (e.g. an unknown --near-link name, found by the
+    // generator) leaves no empty folder behind.
+    std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
     let path = a.out.join("dataset.ssdfd");
     ds.write(&path)?;
     let meta = a.out.join("dataset.json");

@@ -100,7 +100,14 @@ fn dataset_train_query_eval_pipeline() {
     ok(&ssdf(&["model", "eval", "--model", ms, "--paths", "4", "--waypoints", "20", "--out", out.to_str().unwrap()]));
     assert!(out.join("eval.json").is_file() && out.join("eval.png").is_file());
 
-    // Errors: corrupt dataset, corrupt weights, wrong robot.
+    // Errors: an unknown --near-link name (refused, no folder left behind), corrupt dataset,
+    // corrupt weights, wrong robot.
+    let nd = dir.join("no-data");
+    fails_with(
+        &ssdf(&["dataset", "--configs", "2", "--near-link", "no_such_link=3", "--out", nd.to_str().unwrap()]),
+        "no_such_link",
+    );
+    assert!(!nd.exists(), "a refused dataset request left {}", nd.display());
     let bad = dir.join("bad.ssdfd");
     std::fs::write(&bad, b"SSDFDATA garbage").unwrap();
     fails_with(

@@ -391,21 +391,43 @@ fn one_config(
         let mut means = Vec::with_capacity(k);
         let mut vars = Vec::with_capacity(k);
         for &true_d in di {
-            let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
-            for _ in 0..s.n_noisy {
-                let z: f64 = StandardNormal.sample(rng);
-                let v = true_d + s.sigma_m * z;
-                sum += v;
-                sum_sq += v * v;
-            }
-            let m = sum / s.n_noisy as f64;
+            let (m, v) = noisy_statistics(true_d, s.sigma_m, s.n_noisy, rng);
             means.push(m as f32);
-            vars.push((sum_sq / s.n_noisy as f64 - m * m).max(0.0) as f32);
+            vars.push(v as f32);
         }
         rows.extend(means);
         rows.extend(vars);
     }
     (rows, shortfall)
+}
+
+/// Above this |NS| the sufficient statistics are drawn directly instead of summing the samples.
+pub const DIRECT_STATISTICS_ABOVE: usize = 256;
+
+/// The mean and biased variance of `n` noisy samples N(d, σ²) (§V-A's |NS| samples).
+///
+/// For `n ≤` [`DIRECT_STATISTICS_ABOVE`] the samples are drawn one by one and summed (the
+/// datasets of the shipped model's earlier stages were made so; this keeps them reproducible
+/// bit for bit). Above it the two statistics are drawn from their exact joint law instead, in
+/// O(1): the mean ~ N(d, σ²/n) and, independently of it, n·v/σ² ~ χ²(n − 1) (Cochran's
+/// theorem) — the same distribution, so a large |NS| (label noise σ/√n on the mean) costs no
+/// more to generate than a small one.
+pub fn noisy_statistics(true_d: f64, sigma_m: f64, n: usize, rng: &mut impl Rng) -> (f64, f64) {
+    if n <= DIRECT_STATISTICS_ABOVE {
+        let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
+        for _ in 0..n {
+            let z: f64 = StandardNormal.sample(rng);
+            let v = true_d + sigma_m * z;
+            sum += v;
+            sum_sq += v * v;
+        }
+        let m = sum / n as f64;
+        return (m, (sum_sq / n as f64 - m * m).max(0.0));
+    }
+    let nf = n as f64;
+    let z: f64 = StandardNormal.sample(rng);
+    let chi2 = rand_distr::ChiSquared::new(nf - 1.0).expect("n − 1 > 0").sample(rng);
+    (true_d + sigma_m * z / nf.sqrt(), sigma_m * sigma_m * chi2 / nf)
 }
 
 #[cfg(test)]
@@ -554,5 +576,39 @@ mod tests {
         s.near_per_link_override.insert("no_such_link".into(), 1);
         let e = Dataset::generate(&robot, &s, &|_| {}).unwrap_err().to_string();
         assert!(e.contains("no_such_link") && e.contains("distance links"), "{e}");
+    }
+
+    /// Both ways of drawing the statistics have the law of n samples: mean N(d, σ²/n) and
+    /// E[v] = σ²(n−1)/n, Var[v] = 2σ⁴(n−1)/n² — checked against those formulas (not against
+    /// each other) on either side of the switch.
+    #[test]
+    fn noisy_statistics_have_the_law_of_n_samples() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (d, sigma) = (0.1, 0.02);
+        for n in [50usize, DIRECT_STATISTICS_ABOVE, DIRECT_STATISTICS_ABOVE + 1, 5000] {
+            let trials = 20_000;
+            let (mut zs, mut z2, mut vs, mut v2) = (0.0, 0.0, 0.0, 0.0);
+            for _ in 0..trials {
+                let (m, v) = noisy_statistics(d, sigma, n, &mut rng);
+                let z = (m - d) / (sigma / (n as f64).sqrt());
+                zs += z;
+                z2 += z * z;
+                vs += v;
+                v2 += v * v;
+            }
+            let t = trials as f64;
+            let (z_mean, z_var) = (zs / t, z2 / t - (zs / t).powi(2));
+            let nf = n as f64;
+            let (v_mean_want, v_var_want) =
+                (sigma * sigma * (nf - 1.0) / nf, 2.0 * sigma.powi(4) * (nf - 1.0) / (nf * nf));
+            let (v_mean, v_var) = (vs / t, v2 / t - (vs / t).powi(2));
+            assert!(z_mean.abs() < 0.04 && (z_var - 1.0).abs() < 0.05, "n {n}: z mean {z_mean}, var {z_var}");
+            // The mean of v to 5 of its own standard errors; its variance to 6 %.
+            assert!(
+                (v_mean - v_mean_want).abs() < 5.0 * (v_var_want / t).sqrt(),
+                "n {n}: E v {v_mean} vs {v_mean_want}"
+            );
+            assert!((v_var / v_var_want - 1.0).abs() < 0.06, "n {n}: Var v {v_var} vs {v_var_want}");
+        }
     }
 }
