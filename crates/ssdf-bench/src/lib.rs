@@ -76,6 +76,12 @@ pub struct BenchSettings {
     /// means 0).
     #[serde(default)]
     pub candidate_inflation: f64,
+    /// Settle the proposed planner's risk ledger with the robot's exact geometry and the
+    /// problem's σ instead of the model (`ssdf_plan::plan_safe_certified`): the model still
+    /// chooses the steps, the budgeted and reported bound no longer depends on its errors
+    /// (false = the model does both, the paper).
+    #[serde(default)]
+    pub certify_exact: bool,
 }
 
 fn forward() -> PlanDirection {
@@ -108,6 +114,7 @@ impl Default for BenchSettings {
             approach_m: approach_default(),
             direction: PlanDirection::Both,
             candidate_inflation: ssdf_plan::CANDIDATE_INFLATION_DEFAULT,
+            certify_exact: false,
         }
     }
 }
@@ -291,9 +298,11 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.candidate_inflation = used_inflation;
             let approach = (s.approach_m > 0.0)
                 .then(|| ssdf_plan::ApproachSettings { distance_m: s.approach_m, ..Default::default() });
+            let certifier = s.certify_exact.then(|| ssdf_plan::OracleDistance::new(robot.clone(), sigma));
             let problem = SafePlanProblem {
                 robot,
                 model,
+                certifier: certifier.as_ref().map(|c| c as &dyn ssdf_model::DistanceModel),
                 spheres: &spheres,
                 noise_free: &p.noise_free,
                 world: &world0,

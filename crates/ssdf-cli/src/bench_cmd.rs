@@ -61,6 +61,10 @@ pub struct BenchArgs {
     /// near contact; default 0 = the paper's formulation, see `ssdf plan --model-margin`).
     #[arg(long)]
     model_margin: Option<f64>,
+    /// What bounds the proposed planner's risk: `model` (the paper) or `exact` (the robot's
+    /// exact geometry settles the bound, the model chooses the steps; see `ssdf plan --certify`).
+    #[arg(long, value_enum, default_value_t = crate::plan_cmd::CertifyArg::Model)]
+    certify: crate::plan_cmd::CertifyArg,
     /// How the proposed planner adds up waypoint risks (auto = chain: Hunter's bound; boole:
     /// the paper's sum).
     #[arg(long, value_enum, default_value_t = crate::plan_cmd::AccountingArg::Auto)]
@@ -136,6 +140,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
         approach_m: a.approach,
         direction: a.direction.setting(a.model.as_deref() == Some(std::path::Path::new("oracle"))),
         candidate_inflation: a.candidate_inflation,
+        certify_exact: a.certify == crate::plan_cmd::CertifyArg::Exact
+            && a.model.as_deref() != Some(std::path::Path::new("oracle")),
     };
     if !(settings.candidate_inflation.is_finite() && settings.candidate_inflation >= 0.0) {
         bail!("--candidate-inflation must be ≥ 0, got {}", settings.candidate_inflation);
@@ -194,7 +200,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     let header = format!(
-        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, up to {} candidates, approach {} m, candidate inflation {}; {:.0} s in all on this machine.",
+        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, risk certified by {}, up to {} candidates, approach {} m, candidate inflation {}; {:.0} s in all on this machine.",
         a.set,
         a.count,
         a.risk,
@@ -203,6 +209,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         a.model.as_deref().map_or("models/fetch (shipped)".to_string(), |m| m.display().to_string()),
         settings.model_margin_m,
         settings.risk_accounting,
+        if settings.certify_exact { "the exact geometry" } else { "the model" },
         settings.candidates,
         settings.approach_m,
         settings.candidate_inflation,

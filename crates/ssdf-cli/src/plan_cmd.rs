@@ -68,6 +68,17 @@ impl AccountingArg {
     }
 }
 
+/// What settles the proposed planner's risk bound (see `ssdf_plan::plan_safe_certified`).
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum CertifyArg {
+    /// The distance model (`--model`) both chooses the steps and bounds their risk (the paper).
+    Model,
+    /// The model chooses the steps; the robot's exact geometry with the problem's σ bounds
+    /// every waypoint's risk — the budgeted and reported bound — so it does not inherit the
+    /// network's errors (a no-op with `--model oracle`).
+    Exact,
+}
+
 /// Which end Alg. 1 starts from (see `ssdf_plan::PlanDirection`).
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum DirectionArg {
@@ -159,6 +170,10 @@ pub struct PlanArgs {
     /// 0 = the paper's formulation; the network's σ already widens where it errs).
     #[arg(long)]
     model_margin: Option<f64>,
+    /// What bounds the risk: `model` (the paper) or `exact` (the robot's exact geometry settles
+    /// every waypoint's bound while the model chooses the steps; docs/RESULTS.md point 4(g)).
+    #[arg(long, value_enum, default_value_t = CertifyArg::Model)]
+    certify: CertifyArg,
     /// Seed of the candidate planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -226,6 +241,9 @@ pub struct PathFile {
     /// and does not begin at the start (its final errors are then its first waypoint's from
     /// the start's tip pose).
     pub reversed: Option<bool>,
+    /// Proposed: what settled the risk bound: `model` (the distance model itself, the paper)
+    /// or `exact_geometry` (`--certify exact`).
+    pub risk_certified_by: Option<String>,
 }
 
 impl PlanArgs {
@@ -247,6 +265,7 @@ impl PlanArgs {
             goal_risk_weight: None,
             candidate_weight: None,
             model_margin: None,
+            certify: CertifyArg::Model,
             seed,
             candidates: CANDIDATES_DEFAULT,
             approach: APPROACH_DEFAULT_M,
@@ -334,6 +353,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         ccik_median_s: None,
         approach_m: None,
         reversed: None,
+        risk_certified_by: None,
     };
     if a.method == Method::Inflated {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
@@ -363,9 +383,14 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         let goal_pose = *poses.world_from_link(tip);
         // The candidate (RRT-Connect to the pre-grasp state, or straight to the goal where no
         // approach is asked for or built) is planned inside.
+        let exact = (a.certify == CertifyArg::Exact && model_dir.as_os_str() != "oracle")
+            .then(|| OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
+        file.risk_certified_by =
+            Some(if a.certify == CertifyArg::Exact { "exact_geometry" } else { "model" }.to_string());
         let problem = SafePlanProblem {
             robot: &robot,
             model: model.as_ref(),
+            certifier: exact.as_ref().map(|c| c as &dyn DistanceModel),
             spheres: &spheres,
             noise_free: &p.noise_free,
             world: &world,

@@ -62,3 +62,53 @@ fn candidate_keeps_the_inflated_clearance() {
     assert!(!dir.join("x.json").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `--certify exact` with the shipped network: the path file records what settled the bound,
+/// the bound is within Δ, and `ssdf risk` (Monte-Carlo, independent of the planner) finds the
+/// path's risk within it; the default records `model`.
+#[test]
+fn certified_plan_records_and_keeps_its_bound() {
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-certify-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    let problem = dir.join("p.json");
+    ok(&ssdf(&["scene", "generate", "--seed", "0", "--out", problem.to_str().unwrap()]));
+    let out = dir.join("path.json");
+    let (ps, os) = (problem.to_str().unwrap(), out.to_str().unwrap());
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&ssdf(&["plan", "--problem", ps, "--certify", "exact", "--out", os, "--json"])))
+            .unwrap();
+    assert_eq!(v["risk_certified_by"], "exact_geometry", "{}", v["risk_certified_by"]);
+    let bound = v["risk_bound"].as_f64().unwrap();
+    assert!(bound <= 0.1 + 1e-12, "bound {bound}");
+    let r: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
+        "risk",
+        "--problem",
+        ps,
+        "--path",
+        os,
+        "--samples",
+        "5000",
+        "--seed",
+        "1",
+        "--json",
+    ])))
+    .unwrap();
+    let lo = r["ci95"][0].as_f64().unwrap();
+    assert!(lo <= bound, "Monte-Carlo {r} above the certified bound {bound}");
+    let v: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
+        "plan",
+        "--problem",
+        ps,
+        "--model",
+        "oracle",
+        "--candidates",
+        "1",
+        "--out",
+        os,
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(v["risk_certified_by"], "model");
+    std::fs::remove_dir_all(&dir).ok();
+}

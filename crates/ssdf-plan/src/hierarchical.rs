@@ -279,7 +279,7 @@ pub struct SafePlanOutcome {
     pub final_orientation_error_rad: f64,
     /// CCIK steps solved.
     pub steps: usize,
-    /// Time in the distance model (s).
+    /// Time in the distance model, the certifier's included (s).
     pub model_time_s: f64,
     /// Time in the CCIK solver (s).
     pub ccik_time_s: f64,
@@ -679,9 +679,12 @@ struct Ledger {
 impl Ledger {
     /// Replaces the last waypoint's provisional risk (its step's linearised bound) by its bound
     /// on a fresh evaluation; false (nothing changed) when that would break the budget.
-    fn settle(&mut self, ev: &Step, waypoint_risk: &mut [f64], spent: &mut f64) -> bool {
+    /// With `certified`, `ev` comes from the certifier and the step's linearised bound (the
+    /// planning model's) does not enter.
+    fn settle(&mut self, ev: &Step, waypoint_risk: &mut [f64], spent: &mut f64, certified: bool) -> bool {
         let last = waypoint_risk.len() - 1;
         let (fresh, pending) = match self.mode {
+            RiskAccounting::Boole if certified => (ev.fresh_risk, None),
             // Alg. 1 as written: the larger of the linearised and the fresh Boole sum.
             RiskAccounting::Boole => (ev.fresh_risk.max(waypoint_risk[last]), None),
             RiskAccounting::Chain | RiskAccounting::ChainPrevious => {
@@ -715,7 +718,28 @@ pub fn plan_safe(
     goal_pose: &Isometry3<f64>,
     settings: &SafePlanSettings,
 ) -> SafePlanOutcome {
-    let inputs = AlgInputs { robot, model, spheres, noise_free, candidate, tip, goal_pose, settings };
+    plan_safe_certified(robot, model, None, spheres, noise_free, candidate, tip, goal_pose, settings)
+}
+
+/// [`plan_safe`] with a `certifier`: a second distance model that settles the risk ledger —
+/// every waypoint's fresh evaluation, hence the bound that is budgeted and reported — while
+/// `model` linearises the CCIK steps (Prob. 2's μ, σ, ∂μ/∂q). With the exact geometry
+/// ([`crate::OracleDistance`]) as certifier the reported bound no longer depends on the
+/// network's errors; the network still chooses the steps. `None` = `model` does both (the
+/// paper).
+#[allow(clippy::too_many_arguments)]
+pub fn plan_safe_certified(
+    robot: &RobotModel,
+    model: &dyn DistanceModel,
+    certifier: Option<&dyn DistanceModel>,
+    spheres: &[([f64; 3], f64)],
+    noise_free: &[Obstacle],
+    candidate: &[Vec<f64>],
+    tip: usize,
+    goal_pose: &Isometry3<f64>,
+    settings: &SafePlanSettings,
+) -> SafePlanOutcome {
+    let inputs = AlgInputs { robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings };
     let run = |reverse| plan_safe_one(&inputs, reverse);
     match settings.direction {
         PlanDirection::Forward => run(false),
@@ -744,6 +768,7 @@ const REVERSE_SNAP_RAD: f64 = 1e-3;
 struct AlgInputs<'a> {
     robot: &'a RobotModel,
     model: &'a dyn DistanceModel,
+    certifier: Option<&'a dyn DistanceModel>,
     spheres: &'a [([f64; 3], f64)],
     noise_free: &'a [Obstacle],
     candidate: &'a [Vec<f64>],
@@ -754,10 +779,10 @@ struct AlgInputs<'a> {
 
 /// One run of Alg. 1 in one direction ([`PlanDirection`]).
 fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
-    let AlgInputs { robot, model, spheres, noise_free, candidate, tip, goal_pose, settings } = *inputs;
+    let AlgInputs { robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings } = *inputs;
     let t_total = Instant::now();
     let n = robot.dof();
-    let mut planner = Planner {
+    let new_planner = |model| Planner {
         robot,
         model,
         spheres,
@@ -766,6 +791,10 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         links: robot.distance_links().to_vec(),
         model_time: 0.0,
     };
+    let mut planner = new_planner(model);
+    // The certifier's own evaluations settle the ledger (see [`plan_safe_certified`]).
+    let mut cert_planner = certifier.map(new_planner);
+    let certified = cert_planner.is_some();
     let mut way = densify(candidate, settings.waypoint_spacing_rad);
     if reverse {
         way.reverse();
@@ -810,7 +839,10 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
     robot.fk_unchecked(&q, &mut poses);
     let mut cur = planner.evaluate(&q, &poses);
     pairs_total += cur.pairs.len();
-    ledger.settle(&cur, &mut waypoint_risk, &mut spent);
+    match cert_planner.as_mut() {
+        Some(c) => ledger.settle(&c.evaluate(&q, &poses), &mut waypoint_risk, &mut spent, true),
+        None => ledger.settle(&cur, &mut waypoint_risk, &mut spent, false),
+    };
     // Backtracking: a step whose new waypoint's fresh bound breaks the budget is retried from
     // the same waypoint with its risk allowance halved, up to MAX_RETRIES times.
     let mut shrink = 1.0;
@@ -949,7 +981,11 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
             waypoint_risk.push(step_risk + cur.culled_mass);
             spent += step_risk + cur.culled_mass;
             let before = spent - waypoint_risk[waypoint_risk.len() - 1];
-            if ledger.settle(&ev, &mut waypoint_risk, &mut spent) {
+            let settled = match cert_planner.as_mut() {
+                Some(c) => ledger.settle(&c.evaluate(&q_new, &poses), &mut waypoint_risk, &mut spent, certified),
+                None => ledger.settle(&ev, &mut waypoint_risk, &mut spent, false),
+            };
+            if settled {
                 q = q_new;
                 path.push(q.clone());
                 cur = ev;
@@ -1006,7 +1042,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         final_position_error_m: (err[0] * err[0] + err[1] * err[1] + err[2] * err[2]).sqrt(),
         final_orientation_error_rad: (err[3] * err[3] + err[4] * err[4] + err[5] * err[5]).sqrt(),
         steps,
-        model_time_s: planner.model_time,
+        model_time_s: planner.model_time + cert_planner.as_ref().map_or(0.0, |c| c.model_time),
         ccik_time_s: ccik_times.iter().sum(),
         ccik_step_times_s: ccik_times,
         total_time_s: t_total.elapsed().as_secs_f64(),
@@ -1022,6 +1058,8 @@ pub struct SafePlanProblem<'a> {
     pub robot: &'a RobotModel,
     /// The stochastic distance model (network or oracle).
     pub model: &'a dyn DistanceModel,
+    /// Settles the risk ledger instead of `model` where given ([`plan_safe_certified`]).
+    pub certifier: Option<&'a dyn DistanceModel>,
     /// Sensed spheres (observed centre in the world, radius m).
     pub spheres: &'a [([f64; 3], f64)],
     /// Noise-free obstacles (the table).
@@ -1139,7 +1177,7 @@ pub fn plan_safe_candidates(
     settings: &SafePlanSettings,
 ) -> CandidatesOutcome {
     use rand::SeedableRng;
-    let SafePlanProblem { robot, model, spheres, noise_free, world, start, goal, tip, goal_pose } = *p;
+    let SafePlanProblem { robot, model, certifier, spheres, noise_free, world, start, goal, tip, goal_pose } = *p;
     let mut best: Option<CandidatesOutcome> = None;
     let mut extra = 0.0;
     let mut safe = 0.0;
@@ -1212,7 +1250,7 @@ pub fn plan_safe_candidates(
                 (false, _) => continue,
             }
         };
-        let out = plan_safe(robot, model, spheres, noise_free, &cand, tip, goal_pose, settings);
+        let out = plan_safe_certified(robot, model, certifier, spheres, noise_free, &cand, tip, goal_pose, settings);
         safe += out.total_time_s;
         let solved = out.status == SafePlanStatus::Solved;
         // A reversed partial path does not start at the start: any forward one is kept first.

@@ -139,6 +139,7 @@ fn approach_candidate_reaches_a_grasp_between_objects() {
     let problem = ssdf_plan::SafePlanProblem {
         robot: &robot,
         model: &oracle,
+        certifier: None,
         spheres: &spheres,
         noise_free: &p.noise_free,
         world: &world,
@@ -307,4 +308,81 @@ fn approach_falls_back_to_a_vertical_line() {
     }
     assert!(heights.windows(2).all(|w| w[1] < w[0]), "the tip must come straight down: {heights:?}");
     assert!(heights[0] >= 0.5 * a.distance_m - 1e-3, "approach only {} m long", heights[0]);
+}
+
+/// The exact geometry with every distance overstated by `bias_m`: a model that errs the way a
+/// network does where the planner exploits it (optimistic).
+struct Optimistic {
+    exact: OracleDistance,
+    bias_m: f64,
+}
+
+impl ssdf_model::DistanceModel for Optimistic {
+    fn link_names(&self) -> &[String] {
+        self.exact.link_names()
+    }
+    fn dof(&self) -> usize {
+        self.exact.dof()
+    }
+    fn eval_points(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        out: &mut ssdf_model::DistanceEval,
+    ) -> Result<(), ssdf_model::ModelError> {
+        self.exact.eval_points(q, points, out)?;
+        out.mean.iter_mut().for_each(|m| *m += self.bias_m);
+        Ok(())
+    }
+}
+
+/// `plan_safe_certified`: planning with a model that overstates every distance by 3 cm
+/// (1.5 σ) yields a bound far below the path's Monte-Carlo risk; the same model certified by
+/// the exact geometry returns a path whose bound covers its Monte-Carlo risk (an independent
+/// estimate) and stays within Δ.
+#[test]
+fn exact_certification_keeps_the_bound_of_an_optimistic_model() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(3, |_| true);
+    let s = SafePlanSettings {
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        direction: ssdf_plan::PlanDirection::Reverse,
+        ..Default::default()
+    };
+    let biased = Optimistic { exact: OracleDistance::new(robot.clone(), p.sensing.sigma_m()), bias_m: 0.03 };
+    let alone = plan_safe(&robot, &biased, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let mc_alone = mc(&robot, &p, &alone.path, 8000);
+    let certified = ssdf_plan::plan_safe_certified(
+        &robot,
+        &biased,
+        Some(&oracle),
+        &spheres,
+        &p.noise_free,
+        &cand,
+        tip,
+        &goal_pose,
+        &s,
+    );
+    let mc_cert = mc(&robot, &p, &certified.path, 8000);
+    eprintln!(
+        "optimistic alone: {:?}, bound {:.4}, MC {:.4} {:?}; certified: {:?}, {} waypoints, bound {:.4}, MC {:.4} {:?}",
+        alone.status,
+        alone.risk_bound,
+        mc_alone.risk,
+        mc_alone.ci95,
+        certified.status,
+        certified.path.len(),
+        certified.risk_bound,
+        mc_cert.risk,
+        mc_cert.ci95
+    );
+    assert!(mc_alone.ci95[0] > 2.0 * alone.risk_bound, "the biased model's own bound should fail: {mc_alone:?}");
+    assert!(certified.risk_bound <= s.risk_budget + 1e-12);
+    assert!((certified.waypoint_risk.iter().sum::<f64>() - certified.risk_bound).abs() < 1e-12);
+    assert_deterministically_valid(&robot, &p, &certified.path);
+    assert!(mc_cert.risk > 1e-3, "the certified path should carry real risk");
+    assert!(
+        mc_cert.ci95[0] <= certified.risk_bound,
+        "MC {mc_cert:?} above the certified bound {}",
+        certified.risk_bound
+    );
 }
