@@ -56,6 +56,71 @@ pub struct DatasetArgs {
     /// RNG seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Task focus (one or more files, e.g. a shell glob): draw --focus-fraction of the configurations around the
+    /// configurations in these JSON files instead of uniformly — path files of `ssdf plan`
+    /// (their "waypoints" and "candidate"), or {"joint_names": [...], "configurations": [[...]]},
+    /// or a plain array of configurations. For a model most accurate where a planner asks on
+    /// a family of problems; use problems other than the ones it will be measured on.
+    #[arg(long, value_name = "FILE", num_args = 1..)]
+    focus_configs: Vec<PathBuf>,
+    /// Fraction of the configurations drawn around a focus configuration (the rest uniform).
+    #[arg(long, default_value_t = 0.8)]
+    focus_fraction: f64,
+    /// Jitter around a focus configuration, per joint, as a fraction of the joint's range.
+    #[arg(long, default_value_t = 0.03)]
+    focus_jitter: f64,
+}
+
+/// Reads focus configurations from `files` (see `--focus-configs`), checking joint names when
+/// a file names them.
+fn read_focus(files: &[PathBuf], joint_names: &[&str]) -> Result<Vec<Vec<f64>>> {
+    let mut out = Vec::new();
+    for f in files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("--focus-configs: cannot read {}", f.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("--focus-configs: {} is not valid JSON", f.display()))?;
+        if let Some(names) = v.get("joint_names") {
+            let names: Vec<String> = serde_json::from_value(names.clone())
+                .with_context(|| format!("--focus-configs: {}: \"joint_names\" is not a list of names", f.display()))?;
+            if names != joint_names {
+                anyhow::bail!(
+                    "--focus-configs: {}: joint_names {:?} do not match the robot's planning group {:?}",
+                    f.display(),
+                    names,
+                    joint_names
+                );
+            }
+        }
+        let lists: Vec<&serde_json::Value> = if v.is_array() {
+            vec![&v]
+        } else {
+            ["configurations", "waypoints", "candidate"].iter().filter_map(|k| v.get(*k)).collect()
+        };
+        if lists.is_empty() {
+            anyhow::bail!(
+                "--focus-configs: {}: expected an array of configurations or an object with \"configurations\" or \"waypoints\"",
+                f.display()
+            );
+        }
+        for l in lists {
+            let qs: Vec<Vec<f64>> = serde_json::from_value(l.clone()).with_context(|| {
+                format!("--focus-configs: {}: configurations must be arrays of numbers", f.display())
+            })?;
+            for (i, q) in qs.iter().enumerate() {
+                if q.len() != joint_names.len() {
+                    anyhow::bail!(
+                        "--focus-configs: {}: configuration {i} has {} values, the planning group has {} joints",
+                        f.display(),
+                        q.len(),
+                        joint_names.len()
+                    );
+                }
+            }
+            out.extend(qs);
+        }
+    }
+    Ok(out)
 }
 
 /// Parses `LINK=N` for `--near-link`.
@@ -71,7 +136,7 @@ fn parse_link_count(s: &str) -> std::result::Result<(String, usize), String> {
 /// Runs `ssdf dataset`.
 pub fn run(a: DatasetArgs) -> Result<()> {
     let model = a.robot.load()?;
-    let settings = DatasetSettings {
+    let mut settings = DatasetSettings {
         n_configs: a.configs,
         n_random: a.random,
         n_near_per_link: a.near,
@@ -82,8 +147,24 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         n_noisy: a.noisy,
         sigma_m: a.sigma,
         seed: a.seed,
+        focus_fraction: a.focus_fraction,
+        focus_jitter: a.focus_jitter,
         ..Default::default()
     };
+    if !a.focus_configs.is_empty() {
+        let names = model.group_joint_names();
+        settings.focus_configurations = read_focus(&a.focus_configs, &names)?;
+        if settings.focus_configurations.is_empty() {
+            anyhow::bail!("--focus-configs: the files hold no configurations");
+        }
+        let files = &a.focus_configs;
+        let source = if files.len() == 1 {
+            files[0].display().to_string()
+        } else {
+            format!("{} files: {} … {}", files.len(), files[0].display(), files[files.len() - 1].display())
+        };
+        settings.focus = Some(ssdf_model::FocusRecord { source, ..Default::default() });
+    }
     settings.validate()?;
     if a.out.exists() && !a.out.is_dir() {
         anyhow::bail!("--out: {} exists and is not a folder", a.out.display());

@@ -78,7 +78,38 @@ fn main() {
         Command::Bench(args) => bench_cmd::run(args),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", error_message(&e));
         std::process::exit(1);
+    }
+}
+
+/// The error and its causes joined by ": ", leaving out a cause whose text the message already
+/// holds (the library errors print their I/O cause themselves: "FILE: No such file…").
+fn error_message(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if message.contains(&text) {
+            continue;
+        }
+        if !message.is_empty() {
+            message.push_str(": ");
+        }
+        message.push_str(&text);
+    }
+    message
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_message;
+
+    #[test]
+    fn causes_are_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file or directory (os error 2)");
+        let e = anyhow::Error::new(ssdf_scene::SceneError::Io { path: "p.json".into(), source: io });
+        assert_eq!(error_message(&e), "p.json: No such file or directory (os error 2)");
+        let e = e.context("--problem");
+        assert_eq!(error_message(&e), "--problem: p.json: No such file or directory (os error 2)");
     }
 }

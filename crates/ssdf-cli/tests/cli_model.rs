@@ -137,3 +137,86 @@ fn dataset_train_query_eval_pipeline() {
     assert!(!Path::new(&m.join("model.partial")).exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Reads the configuration of each configuration block of a dataset file (format: module docs of
+/// `ssdf_model::dataset`), independently of the library's reader.
+fn dataset_configurations(path: &Path) -> Vec<Vec<f32>> {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..8], b"SSDFDATA");
+    let hlen = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[20..20 + hlen]).unwrap();
+    let w = header["row_floats"].as_u64().unwrap() as usize;
+    let n = header["joint_names"].as_array().unwrap().len();
+    let f = |i: usize| f32::from_le_bytes(bytes[20 + hlen + 4 * i..20 + hlen + 4 * i + 4].try_into().unwrap());
+    let mut row = 0;
+    let mut out = Vec::new();
+    for c in header["rows_per_config"].as_array().unwrap() {
+        out.push((0..n).map(|j| f(row * w + j)).collect());
+        row += c.as_u64().unwrap() as usize;
+    }
+    out
+}
+
+#[test]
+fn dataset_focus_configurations_from_path_files() {
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-focus-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    let names = [
+        "torso_lift_joint",
+        "shoulder_pan_joint",
+        "shoulder_lift_joint",
+        "upperarm_roll_joint",
+        "elbow_flex_joint",
+        "forearm_roll_joint",
+        "wrist_flex_joint",
+        "wrist_roll_joint",
+    ];
+    let a = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8];
+    let b = [0.2, -0.5, 0.1, -1.0, 1.2, 2.0, -0.4, 0.0];
+    let path = dir.join("path.json");
+    let doc = serde_json::json!({"joint_names": names, "waypoints": [a], "candidate": [b], "status": "solved"});
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let d = dir.join("data");
+    let common = ["dataset", "--configs", "20", "--random", "3", "--near", "0", "--inside", "0"];
+    let mut args: Vec<&str> = common.to_vec();
+    let (ps, ds) = (path.to_str().unwrap(), d.to_str().unwrap());
+    args.extend(["--focus-configs", ps, "--focus-fraction", "1", "--focus-jitter", "0", "--out", ds]);
+    ok(&ssdf(&args));
+    // Every configuration is one of the file's two (jitter 0, fraction 1), both occur.
+    let qs = dataset_configurations(&d.join("dataset.ssdfd"));
+    assert_eq!(qs.len(), 20);
+    let near = |q: &[f32], r: &[f64]| q.iter().zip(r).all(|(x, y)| (*x as f64 - y).abs() < 1e-6);
+    let n_a = qs.iter().filter(|q| near(q, &a)).count();
+    let n_b = qs.iter().filter(|q| near(q, &b)).count();
+    assert_eq!(n_a + n_b, 20, "{qs:?}");
+    assert!(n_a > 0 && n_b > 0);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(meta["settings"]["focus"]["count"], 2);
+    assert!(meta["settings"]["focus"]["source"].as_str().unwrap().contains("path.json"));
+
+    // Bad focus files: named, refused, no folder left behind.
+    let cases = [
+        (serde_json::json!({"joint_names": ["a", "b"], "waypoints": [[0.0, 0.0]]}), "joint_names"),
+        (serde_json::json!([[0.1, 0.2, 0.3]]), "3 values"),
+        (serde_json::json!({"points": []}), "expected an array"),
+        (serde_json::json!([[0.1, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]]), "shoulder_pan_joint"),
+    ];
+    for (i, (doc, want)) in cases.iter().enumerate() {
+        let f = dir.join(format!("bad{i}.json"));
+        std::fs::write(&f, doc.to_string()).unwrap();
+        let out = dir.join(format!("out{i}"));
+        let mut args: Vec<&str> = common.to_vec();
+        args.extend(["--focus-configs", f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        fails_with(&ssdf(&args), want);
+        assert!(!out.exists(), "case {i} left {}", out.display());
+    }
+    let not_json = dir.join("not.json");
+    std::fs::write(&not_json, "{").unwrap();
+    let o = dir.join("o");
+    let mut args: Vec<&str> = common.to_vec();
+    args.extend(["--focus-configs", not_json.to_str().unwrap(), "--out", o.to_str().unwrap()]);
+    fails_with(&ssdf(&args), "not.json");
+    std::fs::remove_dir_all(&dir).ok();
+}

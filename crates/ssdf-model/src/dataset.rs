@@ -67,6 +67,50 @@ pub struct DatasetSettings {
     pub workspace_max_m: [f64; 3],
     /// RNG seed; configuration i uses stream i, so the data do not depend on thread count.
     pub seed: u64,
+    /// Task focus: configurations (planning-group order) around which a fraction
+    /// `focus_fraction` of the |Q| configurations is drawn instead of uniformly — e.g. the
+    /// waypoints of paths planned on problems like the ones the model will serve, so the
+    /// network is most accurate where a planner asks. Empty (the default, the paper) = every
+    /// configuration uniform in the limits. Every entry must have the group's length, finite
+    /// values and lie within the joint limits (continuous joints are wrapped). Not written to
+    /// headers (they can hold tens of thousands): the header's [`Self::focus`] records their
+    /// count, hash and source instead.
+    #[serde(skip)]
+    pub focus_configurations: Vec<Vec<f64>>,
+    /// What the focus configurations were: filled in by [`Dataset::generate`] in the header's
+    /// copy of the settings (count and hash; `source` is kept from here, e.g. the files they
+    /// were read from). `None` without focus configurations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub focus: Option<FocusRecord>,
+    /// Probability that a configuration is drawn around a focus configuration (one of them
+    /// uniformly at random) rather than uniformly in the limits; only used with focus
+    /// configurations. The rest keep the model accurate elsewhere.
+    #[serde(default = "default_focus_fraction")]
+    pub focus_fraction: f64,
+    /// Gaussian jitter added to a focus configuration, per joint, as a fraction of the joint's
+    /// range (2π for continuous joints); the result is clamped into the limits (continuous
+    /// joints wrapped into [−π, π]). 0 = the focus configurations themselves.
+    #[serde(default = "default_focus_jitter")]
+    pub focus_jitter: f64,
+}
+
+/// The record of a dataset's focus configurations kept in its header.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct FocusRecord {
+    /// Number of focus configurations.
+    pub count: usize,
+    /// FNV-1a 64-bit hash of their values (as f32, in order), hex.
+    pub fnv64: String,
+    /// Where they came from (free text, e.g. the files they were read from).
+    pub source: String,
+}
+
+fn default_focus_fraction() -> f64 {
+    0.8
+}
+
+fn default_focus_jitter() -> f64 {
+    0.03
 }
 
 impl Default for DatasetSettings {
@@ -85,6 +129,10 @@ impl Default for DatasetSettings {
             workspace_min_m: [-0.5, -1.1, 0.0],
             workspace_max_m: [1.3, 1.1, 1.9],
             seed: 0,
+            focus_configurations: Vec::new(),
+            focus: None,
+            focus_fraction: default_focus_fraction(),
+            focus_jitter: default_focus_jitter(),
         }
     }
 }
@@ -118,6 +166,17 @@ impl DatasetSettings {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
                 return bad("workspace_min_m", format!("axis {a}: need finite min < max, got [{lo}, {hi}]"));
             }
+        }
+        if !(0.0..=1.0).contains(&self.focus_fraction) {
+            return bad("focus_fraction", format!("must lie in [0, 1], got {}", self.focus_fraction));
+        }
+        if !(self.focus_jitter.is_finite() && self.focus_jitter >= 0.0) {
+            return bad("focus_jitter", format!("must be finite and ≥ 0, got {}", self.focus_jitter));
+        }
+        if let Some((i, q)) =
+            self.focus_configurations.iter().enumerate().find(|(_, q)| q.iter().any(|v| !v.is_finite()))
+        {
+            return bad("focus_configurations", format!("configuration {i} has a non-finite value: {q:?}"));
         }
         Ok(())
     }
@@ -211,6 +270,22 @@ impl Dataset {
             });
         }
         let n = model.dof();
+        for (i, q) in settings.focus_configurations.iter().enumerate() {
+            if q.len() != n {
+                return Err(ModelError::Settings {
+                    field: "focus_configurations",
+                    message: format!(
+                        "configuration {i} has {} values, the planning group has {n} joints ({})",
+                        q.len(),
+                        model.group_joint_names().join(", ")
+                    ),
+                });
+            }
+            model.check_configuration(q).map_err(|e| ModelError::Settings {
+                field: "focus_configurations",
+                message: format!("configuration {i}: {e}"),
+            })?;
+        }
         let k = links.len();
         let row_floats = n + 3 + 3 * k;
         let done = AtomicUsize::new(0);
@@ -252,7 +327,19 @@ impl Dataset {
             robot: model.name().into(),
             joint_names: model.group_joint_names().iter().map(|s| s.to_string()).collect(),
             link_names: links.iter().map(|&l| model.links()[l].name.clone()).collect(),
-            settings: settings.clone(),
+            settings: {
+                let mut recorded = settings.clone();
+                recorded.focus = (!settings.focus_configurations.is_empty()).then(|| {
+                    let flat: Vec<f32> = settings.focus_configurations.iter().flatten().map(|&v| v as f32).collect();
+                    FocusRecord {
+                        count: settings.focus_configurations.len(),
+                        fnv64: format!("{:016x}", fnv64(&flat)),
+                        source: settings.focus.as_ref().map(|f| f.source.clone()).unwrap_or_default(),
+                    }
+                });
+                recorded.focus_configurations = Vec::new();
+                recorded
+            },
             rows_per_config,
             n_rows,
             row_floats,
@@ -324,6 +411,21 @@ impl Dataset {
     }
 }
 
+/// A configuration near `base`: per joint `base + jitter · range · N(0, 1)`, clamped into the
+/// joint's limits (continuous joints wrapped into [−π, π], their range taken as 2π).
+fn focus_configuration(model: &RobotModel, base: &[f64], jitter: f64, rng: &mut ChaCha8Rng, q: &mut [f64]) {
+    use std::f64::consts::{PI, TAU};
+    for ((v, &b), &j) in q.iter_mut().zip(base).zip(model.group()) {
+        let joint = &model.joints()[j];
+        let (lo, hi) = joint.planning_bounds();
+        let continuous = joint.kind == ssdf_robot::JointKind::Continuous && joint.limits.is_none();
+        let range = if continuous { TAU } else { hi - lo };
+        let z: f64 = StandardNormal.sample(rng);
+        let x = b + jitter * range * z;
+        *v = if continuous { (x + PI).rem_euclid(TAU) - PI } else { x.clamp(lo, hi) };
+    }
+}
+
 /// Rows for one configuration; returns (rows, shortfall).
 fn one_config(
     model: &RobotModel,
@@ -335,7 +437,12 @@ fn one_config(
     let n = model.dof();
     let k = links.len();
     let mut q = vec![0.0; n];
-    model.sample_configuration(rng, &mut q);
+    if !s.focus_configurations.is_empty() && rng.gen_bool(s.focus_fraction) {
+        let base = &s.focus_configurations[rng.gen_range(0..s.focus_configurations.len())];
+        focus_configuration(model, base, s.focus_jitter, rng, &mut q);
+    } else {
+        model.sample_configuration(rng, &mut q);
+    }
     let mut poses = model.new_poses();
     model.fk_unchecked(&q, &mut poses);
     let mut points: Vec<Point3<f64>> = Vec::new();
@@ -436,6 +543,97 @@ mod tests {
 
     fn tiny() -> DatasetSettings {
         DatasetSettings { n_configs: 6, n_random: 20, n_near_per_link: 2, n_inside_per_link: 3, ..Default::default() }
+    }
+
+    /// The configuration of every row's first n values, per configuration block.
+    fn configurations(ds: &Dataset) -> Vec<Vec<f64>> {
+        let mut out = Vec::new();
+        let mut row = 0;
+        for &c in &ds.header.rows_per_config {
+            out.push(ds.row(row)[..ds.dof()].iter().map(|&v| v as f64).collect());
+            row += c as usize;
+        }
+        out
+    }
+
+    #[test]
+    fn focus_configurations_are_used_at_their_rate_and_spread() {
+        let model = RobotModel::fetch();
+        let mid: Vec<f64> = model
+            .group()
+            .iter()
+            .map(|&j| {
+                let (lo, hi) = model.joints()[j].planning_bounds();
+                0.5 * (lo + hi)
+            })
+            .collect();
+        let mut other = mid.clone();
+        other[1] += 0.3;
+        let mut s = DatasetSettings { n_configs: 400, n_random: 1, n_near_per_link: 0, n_inside_per_link: 0, ..tiny() };
+        s.focus_configurations = vec![mid.clone(), other.clone()];
+        // Jitter 0, fraction 0.5: a configuration is exactly a focus one or uniform; the
+        // uniform ones hit a focus configuration with probability 0.
+        s.focus_jitter = 0.0;
+        s.focus_fraction = 0.5;
+        let ds = Dataset::generate(&model, &s, &|_| {}).unwrap();
+        let rec = ds.header.settings.focus.as_ref().expect("focus recorded in the header");
+        assert_eq!(rec.count, 2);
+        assert!(ds.header.settings.focus_configurations.is_empty(), "the list itself is not in the header");
+        let is_focus = |q: &[f64], f: &[f64]| q.iter().zip(f).all(|(a, b)| (a - b).abs() < 1e-6);
+        let qs = configurations(&ds);
+        let (mut n_mid, mut n_other) = (0, 0);
+        for q in &qs {
+            n_mid += is_focus(q, &mid) as usize;
+            n_other += is_focus(q, &other) as usize;
+        }
+        // Binomial(400, 0.5) focus draws, each split Binomial(·, 0.5): 4-sd windows.
+        assert!((n_mid + n_other).abs_diff(200) <= 40, "{n_mid} + {n_other}");
+        assert!(n_mid.abs_diff(n_other) <= 60, "{n_mid} vs {n_other}");
+        // Jitter 0.02 of each range around the middle, fraction 1: per joint the spread is
+        // 0.02 × range (the clamp is 25 sd away).
+        s.focus_configurations = vec![mid.clone()];
+        s.focus_fraction = 1.0;
+        s.focus_jitter = 0.02;
+        let ds = Dataset::generate(&model, &s, &|_| {}).unwrap();
+        let qs = configurations(&ds);
+        for (i, &j) in model.group().iter().enumerate() {
+            let joint = &model.joints()[j];
+            let (lo, hi) = joint.planning_bounds();
+            let want = 0.02 * (hi - lo);
+            let n = qs.len() as f64;
+            let mean = qs.iter().map(|q| q[i]).sum::<f64>() / n;
+            let sd = (qs.iter().map(|q| (q[i] - mid[i]).powi(2)).sum::<f64>() / n).sqrt();
+            assert!((mean - mid[i]).abs() < 4.0 * want / n.sqrt(), "{}: mean {mean} vs {}", joint.name, mid[i]);
+            assert!((sd / want - 1.0).abs() < 0.15, "{}: sd {sd} vs {want}", joint.name);
+            assert!(qs.iter().all(|q| q[i] >= lo && q[i] <= hi));
+        }
+    }
+
+    #[test]
+    fn bad_focus_configurations_are_refused_by_name() {
+        let model = RobotModel::fetch();
+        let n = model.dof();
+        let cases: Vec<(Vec<f64>, &str)> = vec![
+            (vec![0.1; n - 1], "values"),
+            (vec![9.0; n], "limit"),
+            (
+                {
+                    let mut q = vec![0.1; n];
+                    q[2] = f64::NAN;
+                    q
+                },
+                "non-finite",
+            ),
+        ];
+        for (q, want) in cases {
+            let s = DatasetSettings { focus_configurations: vec![q], ..tiny() };
+            let e = Dataset::generate(&model, &s, &|_| {}).unwrap_err().to_string();
+            assert!(e.contains("focus_configurations") && e.to_lowercase().contains(want), "{e}");
+        }
+        for (f, j) in [(1.5, 0.1), (0.5, -0.1), (0.5, f64::NAN)] {
+            let s = DatasetSettings { focus_fraction: f, focus_jitter: j, ..tiny() };
+            assert!(s.validate().is_err(), "fraction {f}, jitter {j}");
+        }
     }
 
     #[test]

@@ -19,7 +19,7 @@ pub mod mlp;
 pub mod train;
 mod weights;
 
-pub use dataset::{Dataset, DatasetHeader, DatasetSettings};
+pub use dataset::{Dataset, DatasetHeader, DatasetSettings, FocusRecord};
 pub use error::ModelError;
 pub use eval::{evaluate, EvalReport, EvalSettings, LinkEval};
 pub use infer::{DistanceEval, DistanceModel, NeuralSdf};
