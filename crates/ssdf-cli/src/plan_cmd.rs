@@ -45,7 +45,8 @@ pub enum AccountingArg {
     /// (docs/RESULTS.md point 4): with the stage-5 network, no margin and `--direction
     /// reverse`, chain-previous solves 16 of 50 with every solved path within its bound, boole
     /// none; with the stage-7 network chain solves 35 (2 above their bound), chain-previous 20
-    /// (1 above); with exact distances chain solves 50 of 50, all within their bound.
+    /// (1 above); with the stage-10 network (the shipped one) chain solves 41, none above its
+    /// bound; with exact distances chain solves 50 of 50, all within their bound.
     Auto,
     /// Hunter's bound along the path: a sphere seen at consecutive waypoints, by several
     /// links, or again after the path swung away from it, is counted once.
