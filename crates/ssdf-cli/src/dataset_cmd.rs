@@ -14,6 +14,8 @@ use crate::robot_cmd::RobotArgs;
 ///
 /// Example: ssdf dataset --out data/fetch            (paper sizes, ~2.5 M rows)
 ///          ssdf dataset --configs 20 --random 50 --out /tmp/tiny
+///          ssdf dataset --focus-configs focus/paths/*.json --out data/focus   (80 % of the
+///          configurations around those paths' waypoints; scripts/focus-paths.sh makes them)
 #[derive(Args)]
 pub struct DatasetArgs {
     #[command(flatten)]
