@@ -39,6 +39,7 @@ enum Command {
     ///
     /// Example: ssdf dataset --out data/fetch --seed 0
     ///          ssdf dataset --out data/tiny --configs 20 --random 50
+    ///          ssdf dataset --out data/focus --focus-configs focus/paths/*.json
     Dataset(dataset_cmd::DatasetArgs),
     /// Train the stochastic SDF on a dataset (negative ELBO, Adam), checkpointing every epoch.
     ///
