@@ -162,16 +162,10 @@ fn dataset_focus_configurations_from_path_files() {
     let dir = std::env::temp_dir().join(format!("ssdf-cli-focus-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     std::fs::create_dir_all(&dir).unwrap();
-    let names = [
-        "torso_lift_joint",
-        "shoulder_pan_joint",
-        "shoulder_lift_joint",
-        "upperarm_roll_joint",
-        "elbow_flex_joint",
-        "forearm_roll_joint",
-        "wrist_flex_joint",
-        "wrist_roll_joint",
-    ];
+    // The planning group's joint names, from the robot's own description.
+    let info: serde_json::Value = serde_json::from_str(&ok(&ssdf(&["robot", "info", "--json"]))).unwrap();
+    let names = info["planning_group"].clone();
+    assert_eq!(names.as_array().map(Vec::len), Some(8));
     let a = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8];
     let b = [0.2, -0.5, 0.1, -1.0, 1.2, 2.0, -0.4, 0.0];
     let path = dir.join("path.json");
