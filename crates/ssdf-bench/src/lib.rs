@@ -82,6 +82,20 @@ pub struct BenchSettings {
     /// (false = the model does both, the paper).
     #[serde(default)]
     pub certify_exact: bool,
+    /// Overrides of the proposed planner's settings (`None` = `SafePlanSettings`' default):
+    /// waypoint spacing (rad), trust region (rad), risk weight h, candidate weight w_c — the
+    /// same as `ssdf plan --spacing / --trust-region / --risk-weight / --candidate-weight`.
+    #[serde(default)]
+    pub spacing_rad: Option<f64>,
+    /// See [`Self::spacing_rad`].
+    #[serde(default)]
+    pub trust_region: Option<f64>,
+    /// See [`Self::spacing_rad`].
+    #[serde(default)]
+    pub risk_weight: Option<f64>,
+    /// See [`Self::spacing_rad`].
+    #[serde(default)]
+    pub candidate_weight: Option<f64>,
 }
 
 fn forward() -> PlanDirection {
@@ -115,6 +129,28 @@ impl Default for BenchSettings {
             direction: PlanDirection::Both,
             candidate_inflation: ssdf_plan::CANDIDATE_INFLATION_DEFAULT,
             certify_exact: false,
+            spacing_rad: None,
+            trust_region: None,
+            risk_weight: None,
+            candidate_weight: None,
+        }
+    }
+}
+
+impl BenchSettings {
+    /// The proposed planner's settings these bench settings ask for.
+    pub fn planner_settings(&self) -> SafePlanSettings {
+        let d = SafePlanSettings::default();
+        SafePlanSettings {
+            risk_budget: self.risk_budget,
+            model_margin_m: self.model_margin_m,
+            risk_accounting: self.risk_accounting,
+            direction: self.direction,
+            waypoint_spacing_rad: self.spacing_rad.unwrap_or(d.waypoint_spacing_rad),
+            trust_region: self.trust_region.unwrap_or(d.trust_region),
+            risk_weight: self.risk_weight.unwrap_or(d.risk_weight),
+            candidate_weight: self.candidate_weight.unwrap_or(d.candidate_weight),
+            ..d
         }
     }
 }
@@ -286,13 +322,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let mut poses = robot.new_poses();
             robot.fk_unchecked(&p.goal, &mut poses);
             let goal_pose = *poses.world_from_link(tip);
-            let settings = SafePlanSettings {
-                risk_budget: s.risk_budget,
-                model_margin_m: s.model_margin_m,
-                risk_accounting: s.risk_accounting,
-                direction: s.direction,
-                ..Default::default()
-            };
+            let settings = s.planner_settings();
             let (world0, used_inflation) =
                 ssdf_plan::candidate_world(robot, &p.noise_free, &spheres, &p.start, &p.goal, s.candidate_inflation);
             row.candidate_inflation = used_inflation;

@@ -87,6 +87,20 @@ pub struct BenchArgs {
     /// (0.4 = radii × 1.4; 0 = the sensed spheres, the paper; see `ssdf plan --candidate-inflation`).
     #[arg(long, default_value_t = ssdf_plan::CANDIDATE_INFLATION_DEFAULT)]
     candidate_inflation: f64,
+    /// Waypoint spacing of the proposed planner's densified candidates (rad; see `ssdf plan
+    /// --spacing`).
+    #[arg(long)]
+    spacing: Option<f64>,
+    /// Trust region per CCIK step (rad; see `ssdf plan --trust-region`).
+    #[arg(long)]
+    trust_region: Option<f64>,
+    /// Weight h of each step's risk while following the candidate (see `ssdf plan --risk-weight`).
+    #[arg(long)]
+    risk_weight: Option<f64>,
+    /// Weight of the pull towards the candidate's configurations (see `ssdf plan
+    /// --candidate-weight`).
+    #[arg(long)]
+    candidate_weight: Option<f64>,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
     mbm_dir: PathBuf,
@@ -127,7 +141,6 @@ pub fn run(a: BenchArgs) -> Result<()> {
             );
         }
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
     let settings = BenchSettings {
         risk_budget: a.risk,
         mc_samples: a.samples,
@@ -142,7 +155,15 @@ pub fn run(a: BenchArgs) -> Result<()> {
         candidate_inflation: a.candidate_inflation,
         certify_exact: a.certify == crate::plan_cmd::CertifyArg::Exact
             && a.model.as_deref() != Some(std::path::Path::new("oracle")),
+        spacing_rad: a.spacing,
+        trust_region: a.trust_region,
+        risk_weight: a.risk_weight,
+        candidate_weight: a.candidate_weight,
     };
+    settings
+        .planner_settings()
+        .validate()
+        .context("planner settings (--risk, --spacing, --trust-region, --risk-weight, --candidate-weight)")?;
     if !(settings.candidate_inflation.is_finite() && settings.candidate_inflation >= 0.0) {
         bail!("--candidate-inflation must be ≥ 0, got {}", settings.candidate_inflation);
     }
@@ -155,6 +176,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if !(settings.model_margin_m.is_finite() && settings.model_margin_m >= 0.0) {
         bail!("--model-margin must be ≥ 0 m, got {}", settings.model_margin_m);
     }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
     let bar = ProgressBar::new(a.count as u64);
     bar.set_style(
         ProgressStyle::with_template("bench [{bar:30}] {pos}/{len} problems ({eta} left)")
@@ -215,6 +237,20 @@ pub fn run(a: BenchArgs) -> Result<()> {
         settings.candidate_inflation,
         t0.elapsed().as_secs_f64()
     );
+    let overrides: Vec<String> = [
+        ("waypoint spacing", settings.spacing_rad, "rad"),
+        ("trust region", settings.trust_region, "rad"),
+        ("risk weight h", settings.risk_weight, ""),
+        ("candidate weight", settings.candidate_weight, "per rad²"),
+    ]
+    .iter()
+    .filter_map(|(name, v, unit)| v.map(|v| format!("{name} {v} {unit}").trim_end().to_string()))
+    .collect();
+    let header = if overrides.is_empty() {
+        header
+    } else {
+        format!("{header} Planner settings changed from their defaults: {}.", overrides.join(", "))
+    };
     write_outputs(&a.out, &rows, &header, a.risk)?;
     eprintln!(
         "wrote raw.csv, summary.md, risk_cdf.png, calibration.png to {} ({:.0} s)",

@@ -134,5 +134,13 @@ fn bench_writes_its_outputs() {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 5000, "{f}");
     }
     fails_with(&ssdf(&["bench", "--count", "0", "--out", dir.to_str().unwrap()]), "--count");
+    // A bad planner override is refused before anything is written.
+    let bad = dir.with_extension("bad");
+    std::fs::remove_dir_all(&bad).ok();
+    fails_with(
+        &ssdf(&["bench", "--count", "1", "--spacing=-1", "--out", bad.to_str().unwrap()]),
+        "waypoint_spacing_rad",
+    );
+    assert!(!bad.exists(), "no output folder for refused settings");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -94,6 +94,12 @@ fn bench(c: &mut Criterion) {
         c.bench_function(&format!("mean_std_dmean_dq_{n}_points"), |b| {
             b.iter(|| sdf.eval_points(&q, black_box(&pts), &mut e).unwrap())
         });
+        // What the planner asks for: ∂μ/∂q of 3 of the 11 links per point (reverse mode).
+        let pairs: Vec<(usize, usize)> = (0..n).flat_map(|r| [(r, 8), (r, 9), (r, 10)]).collect();
+        let mut g = ssdf_model::PairGradients::default();
+        c.bench_function(&format!("mean_std_dmean_dq_{n}_points_3_links_reverse"), |b| {
+            b.iter(|| sdf.eval_pair_jacobians(&q, black_box(&pts), &pairs, &mut e, &mut g).unwrap())
+        });
         if n == 1000 {
             let qs: Vec<f64> = q.iter().copied().cycle().take(8 * n).collect();
             c.bench_function("mean_std_only_1000_points (baseline)", |b| {

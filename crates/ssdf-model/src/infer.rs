@@ -43,6 +43,22 @@ impl DistanceEval {
     }
 }
 
+/// ∂μ/∂q for chosen (point, link) pairs ([`DistanceModel::eval_pair_jacobians`]).
+#[derive(Clone, Debug, Default)]
+pub struct PairGradients {
+    /// Joints (n).
+    pub dof: usize,
+    /// `dmean_dq[p·n + i]`: ∂μ/∂q_i of pair p (m/rad or m/m).
+    pub dmean_dq: Vec<f64>,
+}
+
+impl PairGradients {
+    /// ∂μ/∂q of pair `p` (n values).
+    pub fn dq(&self, p: usize) -> &[f64] {
+        &self.dmean_dq[p * self.dof..(p + 1) * self.dof]
+    }
+}
+
 /// A stochastic distance model: what the planner needs, whether it comes from the network or
 /// from an oracle (true geometry with known σ).
 pub trait DistanceModel: Sync {
@@ -61,6 +77,39 @@ pub trait DistanceModel: Sync {
         out: &mut DistanceEval,
     ) -> Result<(), ModelError> {
         self.eval_points(q, points, out)
+    }
+    /// μ and σ of every link at every point (into `out`; `dmean_dq` may be left empty) and ∂μ/∂q
+    /// for each (point index, link index) of `pairs` (into `grads`, in the order of `pairs`):
+    /// what a planner step needs where only some pairs are close. The default takes them from
+    /// [`Self::eval_points`]; [`NeuralSdf`] runs one reverse-mode pass per pair instead of
+    /// eight forward-mode tangents per point.
+    fn eval_pair_jacobians(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        pairs: &[(usize, usize)],
+        out: &mut DistanceEval,
+        grads: &mut PairGradients,
+    ) -> Result<(), ModelError> {
+        self.eval_points(q, points, out)?;
+        check_pairs(pairs, points.len(), out.n_links)?;
+        grads.dof = out.dof;
+        grads.dmean_dq.clear();
+        for &(r, k) in pairs {
+            grads.dmean_dq.extend_from_slice(out.dmean_dq(r, k));
+        }
+        Ok(())
+    }
+}
+
+/// Every pair names an existing point and link.
+fn check_pairs(pairs: &[(usize, usize)], points: usize, links: usize) -> Result<(), ModelError> {
+    match pairs.iter().find(|&&(r, k)| r >= points || k >= links) {
+        Some(&(r, k)) => Err(ModelError::Settings {
+            field: "pairs",
+            message: format!("pair (point {r}, link {k}) outside {points} points × {links} links"),
+        }),
+        None => Ok(()),
     }
 }
 
@@ -231,6 +280,23 @@ impl NeuralSdf {
     }
 }
 
+impl NeuralSdf {
+    /// The network's inputs for `q`: continuous joints wrapped into [−π, π] (as encoded).
+    fn wrapped_q(&self, q: &[f64]) -> Vec<f32> {
+        q.iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                if self.periodic.get(i).copied().unwrap_or(false) {
+                    let tau = std::f64::consts::TAU;
+                    (v - tau * (v / tau).round()) as f32
+                } else {
+                    v as f32
+                }
+            })
+            .collect()
+    }
+}
+
 impl DistanceModel for NeuralSdf {
     fn link_names(&self) -> &[String] {
         &self.config.link_names
@@ -248,5 +314,75 @@ impl DistanceModel for NeuralSdf {
         out: &mut DistanceEval,
     ) -> Result<(), ModelError> {
         self.eval_one_config(q, points, false, out)
+    }
+    /// One forward pass over the points and one reverse-mode pass per pair
+    /// ([`StochasticSdfNet::mean_gradients_pairs`]), in chunks of points on all cores.
+    fn eval_pair_jacobians(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        pairs: &[(usize, usize)],
+        out: &mut DistanceEval,
+        grads: &mut PairGradients,
+    ) -> Result<(), ModelError> {
+        let n = self.net.n_q;
+        let k = self.net.n_links;
+        if q.len() != n {
+            return Err(ModelError::Settings {
+                field: "q",
+                message: format!("the model has {n} joints, got {} values", q.len()),
+            });
+        }
+        if let Some(v) = q.iter().chain(points.iter().flatten()).find(|v| !v.is_finite()) {
+            return Err(ModelError::Settings { field: "input", message: format!("non-finite value {v}") });
+        }
+        check_pairs(pairs, points.len(), k)?;
+        let qf = self.wrapped_q(q);
+        let d = input_dim(n);
+        // Pairs per chunk of points, with their positions in `pairs`.
+        let n_chunks = points.len().div_ceil(CHUNK);
+        let mut by_chunk: Vec<Vec<(usize, (usize, usize))>> = vec![Vec::new(); n_chunks];
+        for (i, &(r, kk)) in pairs.iter().enumerate() {
+            by_chunk[r / CHUNK].push((i, (r % CHUNK, kk)));
+        }
+        type ChunkOut = (Vec<f32>, Vec<f32>, Vec<f32>);
+        let results: Vec<ChunkOut> = points
+            .par_chunks(CHUNK)
+            .zip(by_chunk.par_iter())
+            .map(|(pts, local)| {
+                let r = pts.len();
+                let mut input = vec![0.0f32; r * d];
+                let xs: Vec<[f32; 3]> = pts.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
+                for (i, x) in xs.iter().enumerate() {
+                    encode(&qf, x, &mut input[i * d..(i + 1) * d]);
+                }
+                let mut cache = Cache::default();
+                self.net.forward(&input, r, &mut cache, 1);
+                let q_rows: Vec<f32> = qf.iter().copied().cycle().take(r * n).collect();
+                let lp: Vec<(usize, usize)> = local.iter().map(|&(_, p)| p).collect();
+                let mut dqx = vec![0.0f32; lp.len() * (n + 3)];
+                self.net.mean_gradients_pairs(&q_rows, &xs, &lp, &cache, &mut dqx, 1);
+                (std::mem::take(&mut cache.mean), std::mem::take(&mut cache.std), dqx)
+            })
+            .collect();
+        out.rows = points.len();
+        out.n_links = k;
+        out.dof = n;
+        out.mean.clear();
+        out.std.clear();
+        out.dmean_dq.clear();
+        grads.dof = n;
+        grads.dmean_dq.clear();
+        grads.dmean_dq.resize(pairs.len() * n, 0.0);
+        for ((mean, std, dq), local) in results.iter().zip(&by_chunk) {
+            out.mean.extend(mean.iter().map(|&v| v as f64));
+            out.std.extend(std.iter().map(|&v| v as f64));
+            for (j, &(i, _)) in local.iter().enumerate() {
+                for (o, &v) in grads.dmean_dq[i * n..(i + 1) * n].iter_mut().zip(&dq[j * (n + 3)..j * (n + 3) + n]) {
+                    *o = v as f64;
+                }
+            }
+        }
+        Ok(())
     }
 }

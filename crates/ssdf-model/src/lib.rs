@@ -4,9 +4,11 @@
 //! configuration q and a point x, the mean μ_k and standard deviation σ_k of the signed
 //! distance between x and each of the K distance links, with ∂μ/∂q.
 //!
-//! * [`mlp`] — the network (forward, backward, Adam, forward-mode Jacobian) over `gemm`.
+//! * [`mlp`] — the network (forward, backward, Adam, forward-mode Jacobian, reverse-mode
+//!   per-pair gradients) over `gemm`.
 //! * [`dataset`] — training data generation and its binary file format.
-//! * [`infer`] — [`DistanceModel`] (μ, σ, ∂μ/∂q) and the trained [`NeuralSdf`].
+//! * [`infer`] — [`DistanceModel`] (μ, σ, ∂μ/∂q; ∂μ/∂q of chosen pairs) and the trained
+//!   [`NeuralSdf`].
 //! * [`eval`] — the paper's accuracy protocol (random discretised paths).
 //! * [`train`] — the negative-ELBO loss, Adam training, checkpoints (model directories).
 
@@ -22,7 +24,7 @@ mod weights;
 pub use dataset::{Dataset, DatasetHeader, DatasetSettings, FocusRecord};
 pub use error::ModelError;
 pub use eval::{evaluate, EvalReport, EvalSettings, LinkEval};
-pub use infer::{DistanceEval, DistanceModel, NeuralSdf};
+pub use infer::{DistanceEval, DistanceModel, NeuralSdf, PairGradients};
 pub use mlp::{Adam, Cache, Grads, Linear, StochasticSdfNet};
 pub use train::{read_config, EpochReport, LrSchedule, ModelConfig, TrainSettings, Trainer};
 pub use weights::write_atomic;

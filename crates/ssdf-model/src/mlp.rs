@@ -1,7 +1,8 @@
 //! The paper's network (§V-A, Fig. 3): input 3·(n + 3) = [q, x, sin(q, x), cos(q, x)], four
 //! fully connected 256-wide ReLU layers, a linear mean head (256 → K) and a linear + softplus
-//! standard-deviation head (256 → K). f32; forward, backward, Adam and a forward-mode Jacobian
-//! of the mean with respect to q, over `gemm`.
+//! standard-deviation head (256 → K). f32; forward, backward, Adam, a forward-mode Jacobian
+//! of the mean with respect to q and reverse-mode gradients of single (row, link) means with
+//! respect to q and x, over `gemm`.
 
 use rand::Rng;
 
@@ -308,6 +309,79 @@ impl StochasticSdfNet {
     }
 }
 
+impl StochasticSdfNet {
+    /// Reverse-mode gradients of single mean outputs for chosen (row, link) pairs of the last
+    /// forward pass: for pair p = (r, k) at row r, `out[p·(n_q + 3) + i] = ∂μ_k/∂q_i` for
+    /// i < n_q, then `out[p·(n_q + 3) + n_q + a] = ∂μ_k/∂x_a`. One backward pass per pair (three 256 × 256 products), against
+    /// [`Self::mean_jacobian_q`]'s eight tangents per row for all K links: cheaper wherever a
+    /// row needs fewer than ~8 links' gradients, and it gives ∇ₓμ — the direction in which the
+    /// distance grows — exactly, at no extra cost. `q_rows` holds each row's q (`[rows, n_q]`)
+    /// and `x_rows` each row's point, as encoded.
+    pub fn mean_gradients_pairs(
+        &self,
+        q_rows: &[f32],
+        x_rows: &[[f32; 3]],
+        pairs: &[(usize, usize)],
+        cache: &Cache,
+        out: &mut [f32],
+        threads: usize,
+    ) {
+        let rows = cache.rows;
+        let (nq, k) = (self.n_q, self.n_links);
+        let n_enc = nq + 3;
+        let d_in = input_dim(nq);
+        let np = pairs.len();
+        assert_eq!(q_rows.len(), rows * nq);
+        assert_eq!(x_rows.len(), rows);
+        let w = nq + 3;
+        assert_eq!(out.len(), np * w);
+        if np == 0 {
+            return;
+        }
+        // g = ∂μ_k/∂h_last, masked by the last ReLU.
+        let last = DEPTH - 1;
+        let mut g = vec![0.0f32; np * HIDDEN];
+        for (p, &(r, kk)) in pairs.iter().enumerate() {
+            assert!(r < rows && kk < k, "pair ({r}, {kk}) outside {rows} rows × {k} links");
+            let w = &self.mean.weight[kk * HIDDEN..(kk + 1) * HIDDEN];
+            let h = &cache.h[last][r * HIDDEN..(r + 1) * HIDDEN];
+            for ((o, &wv), &hv) in g[p * HIDDEN..(p + 1) * HIDDEN].iter_mut().zip(w).zip(h) {
+                *o = if hv > 0.0 { wv } else { 0.0 };
+            }
+        }
+        let mut g2 = vec![0.0f32; np * HIDDEN];
+        for l in (1..DEPTH).rev() {
+            // ∂/∂h_{l−1} = g·W_l (W_l is [out, in]), masked by layer l−1's ReLU.
+            matmul(&mut g2, Mat::new(&g, np, HIDDEN), Mat::new(&self.trunk[l].weight, HIDDEN, HIDDEN), false, threads);
+            for (p, &(r, _)) in pairs.iter().enumerate() {
+                let h = &cache.h[l - 1][r * HIDDEN..(r + 1) * HIDDEN];
+                for (o, &hv) in g2[p * HIDDEN..(p + 1) * HIDDEN].iter_mut().zip(h) {
+                    if hv <= 0.0 {
+                        *o = 0.0;
+                    }
+                }
+            }
+            std::mem::swap(&mut g, &mut g2);
+        }
+        // ∂/∂input = g·W_1, then through the encoding [v, sin v, cos v] for v = (q, x).
+        let mut gi = vec![0.0f32; np * d_in];
+        matmul(&mut gi, Mat::new(&g, np, HIDDEN), Mat::new(&self.trunk[0].weight, HIDDEN, d_in), false, threads);
+        for (p, &(r, _)) in pairs.iter().enumerate() {
+            let gin = &gi[p * d_in..(p + 1) * d_in];
+            let through = |i: usize, v: f32| {
+                let (s, c) = v.sin_cos();
+                gin[i] + c * gin[n_enc + i] - s * gin[2 * n_enc + i]
+            };
+            for i in 0..nq {
+                out[p * w + i] = through(i, q_rows[r * nq + i]);
+            }
+            for a in 0..3 {
+                out[p * w + nq + a] = through(nq + a, x_rows[r][a]);
+            }
+        }
+    }
+}
+
 /// Adam (Kingma & Ba), PyTorch defaults β = (0.9, 0.999), ε = 1e-8.
 #[derive(Clone, Debug)]
 pub struct Adam {
@@ -456,6 +530,62 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn pair_gradients_match_finite_differences() {
+        // Independent reference: central differences of the forward pass in q and in x.
+        let rows = 5;
+        let (mut net, input, q_rows) = net_and_inputs(rows);
+        // A freshly initialised net has gradients of ~0.01: scaled up (the mean head is linear)
+        // so that a relative error shows above the f32 differences' noise.
+        net.mean.weight.iter_mut().for_each(|w| *w *= 30.0);
+        let d = input_dim(2);
+        let x_rows: Vec<[f32; 3]> = (0..rows).map(|r| [input[r * d + 2], input[r * d + 3], input[r * d + 4]]).collect();
+        let mut c = Cache::default();
+        net.forward(&input, rows, &mut c, 1);
+        let pairs = [(0, 0), (0, 2), (3, 1), (4, 2), (1, 1), (3, 1)];
+        let mut grads = vec![0.0; pairs.len() * 5];
+        net.mean_gradients_pairs(&q_rows, &x_rows, &pairs, &c, &mut grads, 1);
+        let mean_at = |q: [f32; 2], x: [f32; 3], k: usize| {
+            let mut e = vec![0.0; d];
+            encode(&q, &x, &mut e);
+            let mut c = Cache::default();
+            net.forward(&e, 1, &mut c, 1);
+            c.mean[k]
+        };
+        // The network is piecewise linear: a one-sided difference that stays on one linear
+        // piece is exact up to f32 rounding, one that crosses a kink is not. So for every
+        // input the closest of the one-sided differences over three steps must match the
+        // gradient to 0.5 % (a 2 % error in one block fails), and the gradients must not be
+        // trivially small.
+        let mut norm2 = 0.0f64;
+        for (p, &(r, k)) in pairs.iter().enumerate() {
+            let q0 = [q_rows[r * 2], q_rows[r * 2 + 1]];
+            let at = mean_at(q0, x_rows[r], k);
+            for i in 0..5 {
+                let an = grads[p * 5 + i];
+                let mut best = f32::INFINITY;
+                for h in [1e-2f32, 3e-3, 1e-3] {
+                    for sign in [1.0f32, -1.0] {
+                        let (mut q, mut x) = (q0, x_rows[r]);
+                        if i < 2 {
+                            q[i] += sign * h;
+                        } else {
+                            x[i - 2] += sign * h;
+                        }
+                        let fd = sign * (mean_at(q, x, k) - at) / h;
+                        best = best.min((fd - an).abs());
+                    }
+                }
+                assert!(
+                    best < 1e-4 + 5e-3 * an.abs(),
+                    "pair {p} input {i}: gradient {an}, closest difference off by {best}"
+                );
+                norm2 += (an as f64).powi(2);
+            }
+        }
+        assert!(norm2.sqrt() > 0.05, "gradients too small to test: {}", norm2.sqrt());
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! End-to-end on a tiny dataset: training lowers the loss and the μ error, the saved model
 //! reloads bit-exactly, inference's ∂μ/∂q matches finite differences of inference itself
-//! through the encoding, and mismatched robots / corrupt files are rejected.
+//! through the encoding, the per-pair reverse-mode ∂μ/∂q matches the forward-mode Jacobian,
+//! and mismatched robots / corrupt files are rejected.
 
 use ssdf_model::{Dataset, DatasetSettings, DistanceEval, DistanceModel, NeuralSdf, TrainSettings, Trainer};
 use ssdf_robot::RobotModel;
@@ -96,6 +97,38 @@ fn training_reduces_loss_and_model_round_trips() {
     // The unbound model takes raw values (different outputs far outside the training range).
     model.eval_points(&wound, &pts, &mut b).unwrap();
     assert!((0..a.mean.len()).any(|i| (a.mean[i] - b.mean[i]).abs() > 1e-4));
+
+    // Per-pair ∂μ/∂q (reverse mode) against the forward-mode Jacobian, over more points than
+    // one chunk (128), pairs out of order and repeated, at a wound configuration (wrapping
+    // applies to both); μ and σ as from `eval_points`.
+    let many: Vec<[f64; 3]> = (0..300)
+        .map(|i| {
+            let t = i as f64 * 0.37;
+            [0.3 + 0.4 * t.sin(), -0.5 + 0.003 * i as f64, 0.5 + 0.4 * (1.3 * t).cos()]
+        })
+        .collect();
+    let pairs: Vec<(usize, usize)> =
+        (0..120).map(|i| ((i * 37 + 11) % many.len(), (i * 5) % 11)).chain([(299, 10), (0, 0), (0, 0)]).collect();
+    let (mut full, mut at_pairs) = (DistanceEval::default(), DistanceEval::default());
+    let mut g = ssdf_model::PairGradients::default();
+    bound.eval_points(&wound, &many, &mut full).unwrap();
+    bound.eval_pair_jacobians(&wound, &many, &pairs, &mut at_pairs, &mut g).unwrap();
+    assert_eq!(g.dmean_dq.len(), pairs.len() * 8);
+    for r in 0..many.len() {
+        for k in 0..11 {
+            assert!((full.mean(r, k) - at_pairs.mean(r, k)).abs() < 1e-5, "μ row {r} link {k}");
+            assert!((full.std(r, k) - at_pairs.std(r, k)).abs() < 1e-5, "σ row {r} link {k}");
+        }
+    }
+    for (p, &(r, k)) in pairs.iter().enumerate() {
+        for i in 0..8 {
+            let (fwd, rev) = (full.dmean_dq(r, k)[i], g.dq(p)[i]);
+            assert!((fwd - rev).abs() < 1e-4 * (1.0 + fwd.abs()), "pair {p} q{i}: forward {fwd} reverse {rev}");
+        }
+    }
+    let err = bound.eval_pair_jacobians(&wound, &many, &[(300, 0)], &mut at_pairs, &mut g).unwrap_err();
+    assert!(err.to_string().contains("point 300"), "{err}");
+    assert!(bound.eval_pair_jacobians(&wound, &many, &[(0, 11)], &mut at_pairs, &mut g).is_err());
 
     // Corrupt weights are rejected with the file named.
     let w = dir.join("model.safetensors");

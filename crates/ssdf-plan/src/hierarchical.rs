@@ -18,11 +18,16 @@
 //!   x = (μ − r − reach_k)/σ ≥ `cull_sigmas`, i.e. its linearised margin stays beyond the
 //!   cut-off anywhere in the trust box (assuming |∇μᵀΔq| ≤ reach_k, true of the geometric
 //!   distance). Either way the dropped pairs add Σ G(x) to the step's risk, so the bound stays
-//!   honest. (3) Jacobians ∂μ/∂q (the expensive part of the network: 8 forward-mode tangents)
-//!   are computed only for spheres with a kept pair whose tail at the current waypoint is
-//!   ≥ `jacobian_tail` (1e-15: within ~16 cm at σ = 2 cm); the other kept pairs enter the step
-//!   as constants, and the new waypoint's fresh evaluation counts them exactly. On problem 0
-//!   this cut the model time per plan 4× (0.48 → 0.11 s exact geometry, 0.64 → 0.22 s network).
+//!   honest. (3) Jacobians ∂μ/∂q (the expensive part of the network) are computed only for
+//!   the kept pairs whose tail at the current waypoint is ≥ `jacobian_tail` (1e-15: within
+//!   ~16 cm at σ = 2 cm), through [`DistanceModel::eval_pair_jacobians`] (the network: one
+//!   reverse-mode pass per pair instead of 8 forward-mode tangents per sphere for all 11
+//!   links); the other kept pairs enter the step as constants, and the new waypoint's fresh
+//!   evaluation counts them exactly. On problem 0 the sphere-level form cut the model time per
+//!   plan 4× (0.48 → 0.11 s exact geometry, 0.64 → 0.22 s network); the pair-level reverse
+//!   mode then 0.28 → 0.17 s (network, stage 10; `docs/RESULTS.md` point 5). (4) Chain events
+//!   get unit normals ∇ₓμ by central differences (±5 mm) on the spheres with a pair whose tail
+//!   is ≥ 1e-9; the others are counted in full.
 //! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
 //!   waypoint's bound is, with Boole accounting, the larger of the linearised bound from its
 //!   step and the Boole sum of the fresh evaluation; with chain accounting, what the fresh
@@ -42,7 +47,7 @@ use std::time::Instant;
 use nalgebra::{DMatrix, Isometry3, Matrix6xX, Point3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use ssdf_model::{DistanceEval, DistanceModel};
+use ssdf_model::{DistanceEval, DistanceModel, PairGradients};
 use ssdf_robot::{JointKind, LinkPoses, RobotModel};
 use ssdf_scene::Obstacle;
 
@@ -94,11 +99,11 @@ pub struct SafePlanSettings {
     pub model_margin_m: f64,
     /// Culling threshold in units of σ_cull.
     pub cull_sigmas: f64,
-    /// ∂μ/∂q is computed only for spheres with a kept pair whose tail G((μ − r − model
-    /// margin)/σ) at the current waypoint is at least this; the other kept pairs enter the
-    /// CCIK step as constants (the new waypoint's fresh evaluation counts them in full, and a
+    /// ∂μ/∂q is computed only for the kept pairs whose tail G((μ − r − model margin)/σ) at
+    /// the current waypoint is at least this; the other kept pairs enter the CCIK step as
+    /// constants (the new waypoint's fresh evaluation counts them in full, and a
     /// waypoint that breaks the budget is retried). Default 1e-15 (x ≈ 7.9 with the exact
-    /// tail: 16 cm at σ = 2 cm, more than one step moves a link). 0 = every kept sphere.
+    /// tail: 16 cm at σ = 2 cm, more than one step moves a link). 0 = every kept pair.
     pub jacobian_tail: f64,
     /// Clearance kept from noise-free obstacles and between self-collision pairs (m): the
     /// constraints hold at the waypoints, the margin protects the segments between them.
@@ -411,11 +416,16 @@ impl Planner<'_> {
             let pts: Vec<[f64; 3]> = keep.iter().map(|(si, _)| self.spheres[*si].0).collect();
             self.model.eval_points_no_jacobian(q, &pts, &mut e2).expect("model evaluation on validated inputs");
         }
-        // (sphere, mask, stage-2 row, Jacobian wanted)
-        let mut kept: Vec<(usize, Vec<bool>, usize, bool)> = Vec::with_capacity(keep.len());
+        // (sphere, mask, stage-2 row)
+        let mut kept: Vec<(usize, Vec<bool>, usize)> = Vec::with_capacity(keep.len());
+        // Gradients (∂μ/∂q for the step, ∂μ/∂x for the chain bound's normals) only for the kept
+        // pairs whose tail at the current waypoint is ≥ `jacobian_tail`; the other kept pairs
+        // enter the step as constants (their fresh value at the next waypoint counts in full).
+        let mut jac_pts: Vec<[f64; 3]> = Vec::new();
+        let mut grad_pairs: Vec<(usize, usize)> = Vec::new();
+        let mut grad_of: Vec<Option<usize>> = Vec::new();
         for (row, (si, mut mask)) in keep.into_iter().enumerate() {
             let r = self.spheres[si].1;
-            let mut near = false;
             for (j, m) in mask.iter_mut().enumerate() {
                 if *m {
                     let sd = e2.std(row, j).max(1e-6);
@@ -424,47 +434,53 @@ impl Planner<'_> {
                     if x >= self.s.cull_sigmas {
                         culled_mass += bound.value(x);
                         *m = false;
-                    } else if bound.value(margin / sd) >= self.s.jacobian_tail {
-                        near = true;
                     }
                 }
             }
-            if mask.iter().any(|&m| m) {
-                kept.push((si, mask, row, near));
+            if !mask.iter().any(|&m| m) {
+                continue;
             }
+            let jac_row = jac_pts.len();
+            let pair_tail =
+                |j: usize| bound.value((e2.mean(row, j) - r - self.s.model_margin_m) / e2.std(row, j).max(1e-6));
+            let near_sphere = mask.iter().enumerate().any(|(j, &m)| m && pair_tail(j) >= self.s.jacobian_tail);
+            for (j, &m) in mask.iter().enumerate() {
+                if m {
+                    if near_sphere && pair_tail(j) >= self.s.jacobian_tail {
+                        grad_of.push(Some(grad_pairs.len()));
+                        grad_pairs.push((jac_row, j));
+                    } else {
+                        grad_of.push(None);
+                    }
+                }
+            }
+            if near_sphere {
+                jac_pts.push(self.spheres[si].0);
+            }
+            kept.push((si, mask, row));
         }
-        // Jacobians only for spheres with a pair within `jacobian_sigmas` now; the others' pairs
-        // enter the step as constants (their fresh value at the next waypoint counts in full).
-        let jac_pts: Vec<[f64; 3]> = kept.iter().filter(|k| k.3).map(|k| self.spheres[k.0].0).collect();
         let mut e = DistanceEval::default();
+        let mut g = PairGradients::default();
         if !jac_pts.is_empty() {
-            self.model.eval_points(q, &jac_pts, &mut e).expect("model evaluation on validated inputs");
+            self.model
+                .eval_pair_jacobians(q, &jac_pts, &grad_pairs, &mut e, &mut g)
+                .expect("model evaluation on validated inputs");
         }
         self.model_time += t0.elapsed().as_secs_f64();
         let n = q.len();
-        let mut pairs = Vec::new();
-        let mut jac_row = 0;
-        for (si, mask, row, near) in &kept {
+        let mut pairs = Vec::with_capacity(grad_of.len());
+        let mut it = grad_of.iter();
+        for (si, mask, row) in &kept {
             let r = self.spheres[*si].1;
             for (j, &m) in mask.iter().enumerate() {
                 if m {
-                    pairs.push(if *near {
-                        RiskPair {
-                            margin_m: e.mean(jac_row, j) - r - self.s.model_margin_m,
-                            sigma_m: e.std(jac_row, j).max(1e-6),
-                            grad: e.dmean_dq(jac_row, j).to_vec(),
-                        }
-                    } else {
-                        RiskPair {
-                            margin_m: e2.mean(*row, j) - r - self.s.model_margin_m,
-                            sigma_m: e2.std(*row, j).max(1e-6),
-                            grad: vec![0.0; n],
-                        }
+                    let gp = *it.next().expect("one entry per kept pair");
+                    pairs.push(RiskPair {
+                        margin_m: e2.mean(*row, j) - r - self.s.model_margin_m,
+                        sigma_m: e2.std(*row, j).max(1e-6),
+                        grad: gp.map_or_else(|| vec![0.0; n], |p| g.dq(p).to_vec()),
                     });
                 }
-            }
-            if *near {
-                jac_row += 1;
             }
         }
         let fresh_risk = boole_sum(&pairs, bound, &vec![0.0; n]) + culled_mass;
@@ -473,22 +489,30 @@ impl Planner<'_> {
         Step { pairs, culled_mass, fresh_risk, events }
     }
 
-    /// The kept pairs as chain events: margins from `pairs`, unit normals ∇ₓμ by central
-    /// differences of the network in the sphere centre (±`NORMAL_STEP_M`, one Jacobian-free
-    /// pass over 6 points per kept sphere).
-    fn events(&mut self, q: &[f64], kept: &[(usize, Vec<bool>, usize, bool)], pairs: &[RiskPair]) -> Vec<ChainEvent> {
+    /// The kept pairs as chain events: margins from `pairs`; unit normals ∇ₓμ by central
+    /// differences of the model in the sphere centre (±`NORMAL_STEP_M`: smoothed at the scale
+    /// of the sensor's noise rather than the network's sub-millimetre kinks; one Jacobian-free
+    /// pass over 6 points per sphere) for the spheres with a pair of tail ≥ `NORMAL_TAIL`. The
+    /// other pairs get no normal, hence no parent: they are counted in full.
+    fn events(&mut self, q: &[f64], kept: &[(usize, Vec<bool>, usize)], pairs: &[RiskPair]) -> Vec<ChainEvent> {
         let t0 = Instant::now();
-        let mut pts = Vec::with_capacity(kept.len() * 6);
-        for (si, _, _, near) in kept {
-            if !near {
-                continue;
-            }
-            let c = self.spheres[*si].0;
-            for axis in 0..3 {
-                for sign in [1.0, -1.0] {
-                    let mut p = c;
-                    p[axis] += sign * NORMAL_STEP_M;
-                    pts.push(p);
+        let bound = self.s.bound;
+        let mut normal_row: Vec<Option<usize>> = Vec::with_capacity(kept.len());
+        let mut pts = Vec::new();
+        let mut first = 0;
+        for (si, mask, _) in kept {
+            let count = mask.iter().filter(|&&m| m).count();
+            let wanted = pairs[first..first + count].iter().any(|p| bound.value(p.margin_m / p.sigma_m) >= NORMAL_TAIL);
+            first += count;
+            normal_row.push(wanted.then_some(pts.len() / 6));
+            if wanted {
+                let c = self.spheres[*si].0;
+                for axis in 0..3 {
+                    for sign in [1.0, -1.0] {
+                        let mut p = c;
+                        p[axis] += sign * NORMAL_STEP_M;
+                        pts.push(p);
+                    }
                 }
             }
         }
@@ -499,28 +523,21 @@ impl Planner<'_> {
         self.model_time += t0.elapsed().as_secs_f64();
         let mut events = Vec::with_capacity(pairs.len());
         let mut it = pairs.iter();
-        let mut row = 0;
-        for (si, mask, _, near) in kept {
+        for ((si, mask, _), row) in kept.iter().zip(normal_row) {
             for (j, &m) in mask.iter().enumerate() {
                 if !m {
                     continue;
                 }
                 let pair = it.next().expect("one pair per kept mask entry");
                 let x = pair.margin_m / pair.sigma_m;
-                // Far pairs (no Jacobian) get no normal: no intersection is subtracted for them.
-                let normal = near
-                    .then(|| {
-                        let g: [f64; 3] = std::array::from_fn(|axis| {
-                            (e.mean(row * 6 + 2 * axis, j) - e.mean(row * 6 + 2 * axis + 1, j)) / (2.0 * NORMAL_STEP_M)
-                        });
-                        let norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-                        (norm > 0.1 && norm.is_finite()).then(|| [g[0] / norm, g[1] / norm, g[2] / norm])
-                    })
-                    .flatten();
-                events.push(ChainEvent { sphere: *si, link: j, x, p: self.s.bound.value(x), normal });
-            }
-            if *near {
-                row += 1;
+                let normal = row.and_then(|row| {
+                    let g: [f64; 3] = std::array::from_fn(|axis| {
+                        (e.mean(row * 6 + 2 * axis, j) - e.mean(row * 6 + 2 * axis + 1, j)) / (2.0 * NORMAL_STEP_M)
+                    });
+                    let norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+                    (norm > 0.1 && norm.is_finite()).then(|| [g[0] / norm, g[1] / norm, g[2] / norm])
+                });
+                events.push(ChainEvent { sphere: *si, link: j, x, p: bound.value(x), normal });
             }
         }
         events
@@ -648,6 +665,10 @@ pub const GOAL_STEP_RAD: f64 = 0.15;
 
 /// Central-difference step of the normals ∇ₓμ (m).
 const NORMAL_STEP_M: f64 = 0.005;
+
+/// Chain events get normals (and so parents) only on spheres with a pair whose tail is at least
+/// this; the others are counted in full, at most this much per pair and waypoint.
+const NORMAL_TAIL: f64 = 1e-9;
 
 /// A deterministic row's margin never exceeds the goal configuration's clearance minus this (m).
 const GOAL_CLEARANCE_SLACK_M: f64 = 1e-3;
