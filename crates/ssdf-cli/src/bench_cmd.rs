@@ -87,20 +87,9 @@ pub struct BenchArgs {
     /// (0.4 = radii × 1.4; 0 = the sensed spheres, the paper; see `ssdf plan --candidate-inflation`).
     #[arg(long, default_value_t = ssdf_plan::CANDIDATE_INFLATION_DEFAULT)]
     candidate_inflation: f64,
-    /// Waypoint spacing of the proposed planner's densified candidates (rad; see `ssdf plan
-    /// --spacing`).
-    #[arg(long)]
-    spacing: Option<f64>,
-    /// Trust region per CCIK step (rad; see `ssdf plan --trust-region`).
-    #[arg(long)]
-    trust_region: Option<f64>,
-    /// Weight h of each step's risk while following the candidate (see `ssdf plan --risk-weight`).
-    #[arg(long)]
-    risk_weight: Option<f64>,
-    /// Weight of the pull towards the candidate's configurations (see `ssdf plan
-    /// --candidate-weight`).
-    #[arg(long)]
-    candidate_weight: Option<f64>,
+    /// The proposed planner's settings (as `ssdf plan`'s).
+    #[command(flatten)]
+    overrides: crate::plan_cmd::PlannerOverrides,
     /// Folder holding table_pick_fetch/ and table_under_pick_fetch/.
     #[arg(long, value_name = "DIR", default_value = "../shared/benchmarks/motionbenchmaker-fetch")]
     mbm_dir: PathBuf,
@@ -155,10 +144,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
         candidate_inflation: a.candidate_inflation,
         certify_exact: a.certify == crate::plan_cmd::CertifyArg::Exact
             && a.model.as_deref() != Some(std::path::Path::new("oracle")),
-        spacing_rad: a.spacing,
-        trust_region: a.trust_region,
-        risk_weight: a.risk_weight,
-        candidate_weight: a.candidate_weight,
+        spacing_rad: a.overrides.spacing,
+        trust_region: a.overrides.trust_region,
+        risk_weight: a.overrides.risk_weight,
+        candidate_weight: a.overrides.candidate_weight,
     };
     settings
         .planner_settings()

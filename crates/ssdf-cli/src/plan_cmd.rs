@@ -151,22 +151,11 @@ pub struct PlanArgs {
     /// network, `both` with `--model oracle`.
     #[arg(long, value_enum, default_value_t = DirectionArg::Auto)]
     direction: DirectionArg,
-    /// Waypoint spacing of the densified candidate (rad).
-    #[arg(long)]
-    spacing: Option<f64>,
-    /// Trust region per CCIK step (rad).
-    #[arg(long)]
-    trust_region: Option<f64>,
-    /// Weight h of each step's risk in its objective while following the candidate.
-    #[arg(long)]
-    risk_weight: Option<f64>,
+    #[command(flatten)]
+    overrides: PlannerOverrides,
     /// Weight h while the tip is driven onto the goal pose after the candidate's end.
     #[arg(long)]
     goal_risk_weight: Option<f64>,
-    /// Weight (per rad²) of the pull towards the candidate's configurations while following it
-    /// (default 30; 0 = the paper's tip-pose tracking only).
-    #[arg(long)]
-    candidate_weight: Option<f64>,
     /// Margin (m) subtracted from the network's distances: its own error near contact (default
     /// 0 = the paper's formulation; the network's σ already widens where it errs).
     #[arg(long)]
@@ -196,6 +185,25 @@ pub struct PlanArgs {
     /// Also print the path file on stdout.
     #[arg(long)]
     json: bool,
+}
+
+/// Overrides of the proposed planner's settings, shared by `ssdf plan` and `ssdf bench`
+/// (`None` = `SafePlanSettings`' default).
+#[derive(Args, Clone, Debug, Default)]
+pub struct PlannerOverrides {
+    /// Waypoint spacing of the densified candidate (rad).
+    #[arg(long)]
+    pub spacing: Option<f64>,
+    /// Trust region per CCIK step (rad).
+    #[arg(long)]
+    pub trust_region: Option<f64>,
+    /// Weight h of each step's risk in its objective while following the candidate.
+    #[arg(long)]
+    pub risk_weight: Option<f64>,
+    /// Weight (per rad²) of the pull towards the candidate's configurations while following it
+    /// (default 30; 0 = the paper's tip-pose tracking only).
+    #[arg(long)]
+    pub candidate_weight: Option<f64>,
 }
 
 /// The path file (a stable contract; fields may be added).
@@ -260,11 +268,8 @@ impl PlanArgs {
             risk_bound: BoundArg::Exact,
             risk_accounting: AccountingArg::Auto,
             direction: DirectionArg::Auto,
-            spacing: None,
-            trust_region: None,
-            risk_weight: None,
+            overrides: PlannerOverrides::default(),
             goal_risk_weight: None,
-            candidate_weight: None,
             model_margin: None,
             certify: CertifyArg::Model,
             seed,
@@ -300,11 +305,11 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     let settings = SafePlanSettings {
         risk_budget: a.risk,
         bound: if a.risk_bound == BoundArg::Exact { RiskBound::Exact } else { RiskBound::Logistic },
-        waypoint_spacing_rad: a.spacing.unwrap_or(d.waypoint_spacing_rad),
-        trust_region: a.trust_region.unwrap_or(d.trust_region),
-        risk_weight: a.risk_weight.unwrap_or(d.risk_weight),
+        waypoint_spacing_rad: a.overrides.spacing.unwrap_or(d.waypoint_spacing_rad),
+        trust_region: a.overrides.trust_region.unwrap_or(d.trust_region),
+        risk_weight: a.overrides.risk_weight.unwrap_or(d.risk_weight),
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
-        candidate_weight: a.candidate_weight.unwrap_or(d.candidate_weight),
+        candidate_weight: a.overrides.candidate_weight.unwrap_or(d.candidate_weight),
         risk_accounting: a.risk_accounting.setting(),
         direction: a.direction.setting(a.model.as_deref() == Some(Path::new("oracle"))),
         model_margin_m: a.model_margin.unwrap_or(d.model_margin_m),
