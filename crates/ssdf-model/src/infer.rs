@@ -224,14 +224,7 @@ impl NeuralSdf {
                     let r = pts.len();
                     input.resize(r * d, 0.0);
                     qf.clear();
-                    qf.extend(qrows.iter().enumerate().map(|(i, &v)| {
-                        if self.periodic.get(i % n).copied().unwrap_or(false) {
-                            let tau = std::f64::consts::TAU;
-                            (v - tau * (v / tau).round()) as f32
-                        } else {
-                            v as f32
-                        }
-                    }));
+                    qf.extend(qrows.iter().enumerate().map(|(i, &v)| self.wrapped(i % n, v)));
                     for (i, p) in pts.iter().enumerate() {
                         let x = [p[0] as f32, p[1] as f32, p[2] as f32];
                         encode(&qf[i * n..(i + 1) * n], &x, &mut input[i * d..(i + 1) * d]);
@@ -281,19 +274,20 @@ impl NeuralSdf {
 }
 
 impl NeuralSdf {
-    /// The network's inputs for `q`: continuous joints wrapped into [−π, π] (as encoded).
+    /// Joint `i`'s value as the network takes it: wrapped into [−π, π] where the joint is
+    /// continuous ([`NeuralSdf::periodic`]).
+    fn wrapped(&self, i: usize, v: f64) -> f32 {
+        if self.periodic.get(i).copied().unwrap_or(false) {
+            let tau = std::f64::consts::TAU;
+            (v - tau * (v / tau).round()) as f32
+        } else {
+            v as f32
+        }
+    }
+
+    /// The network's inputs for `q` ([`Self::wrapped`] per joint).
     fn wrapped_q(&self, q: &[f64]) -> Vec<f32> {
-        q.iter()
-            .enumerate()
-            .map(|(i, &v)| {
-                if self.periodic.get(i).copied().unwrap_or(false) {
-                    let tau = std::f64::consts::TAU;
-                    (v - tau * (v / tau).round()) as f32
-                } else {
-                    v as f32
-                }
-            })
-            .collect()
+        q.iter().enumerate().map(|(i, &v)| self.wrapped(i, v)).collect()
     }
 }
 
