@@ -209,9 +209,17 @@ pub struct Row {
     /// Proposed: Monte-Carlo collision probability of the goal configuration alone (the same
     /// samples and seed as the paths'); above Δ, no path ending at that configuration is within
     /// Δ (a path reaching the goal pose in another arm configuration may be). NaN for the
-    /// baselines. (Last CSV column.)
+    /// baselines.
     #[serde(default = "nan")]
     pub goal_risk: f64,
+    /// Proposed, not solved: why the kept run of Alg. 1 stopped (`budget_spent`,
+    /// `step_infeasible`, `retries_exhausted`, `start_unreachable`, `step_limit`,
+    /// `ssdf_plan::SafePlanFailure`); empty otherwise.
+    #[serde(default)]
+    pub failure: String,
+    /// Proposed: candidates tried; 0 for the baselines. (Last CSV column.)
+    #[serde(default)]
+    pub attempts: usize,
 }
 
 fn nan() -> f64 {
@@ -293,6 +301,8 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             reversed: false,
             candidate_inflation: inf,
             goal_risk: f64::NAN,
+            failure: String::new(),
+            attempts: 0,
         });
     }
     if let (true, Some(model)) = (s.proposed, model) {
@@ -317,6 +327,8 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             reversed: false,
             candidate_inflation: f64::NAN,
             goal_risk: mc_risk(robot, &p.noise_free, &spheres, sigma, std::slice::from_ref(&p.goal), &mc).risk,
+            failure: String::new(),
+            attempts: 0,
         };
         if let Some(tip) = robot.tip_link() {
             let mut poses = robot.new_poses();
@@ -373,6 +385,8 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.approach_m = multi.approach_m.unwrap_or(f64::NAN);
             row.reversed = out.reversed;
             row.seed = multi.seed;
+            row.failure = out.failure.as_ref().map(snake).unwrap_or_default();
+            row.attempts = multi.attempts;
             row.time_safe_s = multi.safe_time_s;
             row.time_total_s = row.time_candidate_s + multi.safe_time_s;
             if out.path.len() >= 2 {
@@ -412,11 +426,11 @@ pub const PAPER_TABLE: [(&str, &str); 5] = [
 /// the proposed planner's Δ (for the summary's goal-risk line).
 pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -> Result<(), BenchError> {
     let werr = |p: &Path, e: String| BenchError::Write { path: p.display().to_string(), message: e };
-    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk\n");
+    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk,failure,attempts\n");
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6},{},{:.6},{:.6}",
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6},{},{:.6},{:.6},{},{}",
             r.problem,
             r.method,
             r.status,
@@ -436,7 +450,9 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -
             r.approach_m,
             r.reversed,
             r.candidate_inflation,
-            r.goal_risk
+            r.goal_risk,
+            r.failure,
+            r.attempts
         );
     }
     let p = dir.join("raw.csv");
@@ -561,6 +577,20 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -
                 med(partial.iter().map(|r| r.mc_risk).collect()),
                 partial.len()
             );
+        }
+        // Why the unsolved runs of Alg. 1 stopped (raw.csv `failure`), most frequent first; runs
+        // without a candidate have no reason (their status says it).
+        let mut reasons: Vec<(String, usize)> = Vec::new();
+        for r in prop.iter().filter(|r| !r.success && !r.failure.is_empty()) {
+            match reasons.iter_mut().find(|(g, _)| *g == r.failure) {
+                Some((_, c)) => *c += 1,
+                None => reasons.push((r.failure.clone(), 1)),
+            }
+        }
+        if !reasons.is_empty() {
+            reasons.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+            let list: Vec<String> = reasons.iter().map(|(f, c)| format!("{f} {c}")).collect();
+            let _ = writeln!(md, "Unsolved runs of Alg. 1 stopped for: {}.", list.join(", "));
         }
     }
     let p = dir.join("summary.md");

@@ -23,6 +23,8 @@ fn row(problem: &str, method: &str, success: bool, risk: f64, bound: f64, goal_e
         reversed: method == "proposed" && problem != "b",
         candidate_inflation: if method == "proposed" && problem == "a" { 0.4 } else { 0.0 },
         goal_risk: f64::NAN,
+        failure: String::new(),
+        attempts: 0,
     }
 }
 
@@ -49,6 +51,11 @@ fn summary_and_csv_hold_the_rows_statistics() {
     // Goal risks of the proposed rows: 0.05, 0.2, NaN (unknown) → 1 of 2 within Δ = 0.1.
     rows[4].goal_risk = 0.05;
     rows[5].goal_risk = 0.2;
+    rows[4].attempts = 1;
+    rows[5].attempts = 6;
+    rows[5].failure = "step_infeasible".into();
+    rows[6].attempts = 6;
+    rows[6].failure = "budget_spent".into();
     write_outputs(&dir, &rows, "test header", 0.1).unwrap();
     let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     // Solved inflated_0 risks 0.2, 0.4, 0.9: mean 0.5, population sd √(0.26/3) = 0.294.
@@ -59,6 +66,7 @@ fn summary_and_csv_hold_the_rows_statistics() {
     // second (lo 0.49 > bound 0.1) violates.
     assert!(md.contains("Unsolved proposed runs (2): median distance left to the goal 0.300 m"), "{md}");
     assert!(md.contains("on 1 of 2."), "{md}");
+    assert!(md.contains("Unsolved runs of Alg. 1 stopped for: budget_spent 1, step_infeasible 1."), "{md}");
     // Approach on a and b (0.2 m each), solved among them: a.
     assert!(md.contains("straight approach: 2 of 3 (mean tip travel 0.200 m; solved among them: 1)"), "{md}");
     assert!(
@@ -72,14 +80,19 @@ fn summary_and_csv_hold_the_rows_statistics() {
     assert_eq!(lines.len(), 1 + rows.len());
     assert!(
         lines[0].starts_with("problem,method,status,success,")
-            && lines[0].ends_with(",seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk")
+            && lines[0]
+                .ends_with(",seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk,failure,attempts")
     );
     let c = lines.iter().find(|l| l.starts_with("c,proposed,")).expect("row c/proposed");
-    assert!(c.starts_with("c,proposed,infeasible,false,") && c.ends_with(",7,0.100000,NaN,true,0.000000,NaN"), "{c}");
+    assert!(
+        c.starts_with("c,proposed,infeasible,false,")
+            && c.ends_with(",7,0.100000,NaN,true,0.000000,NaN,budget_spent,6"),
+        "{c}"
+    );
     let b = lines.iter().find(|l| l.starts_with("b,proposed,")).expect("row b/proposed");
-    assert!(b.ends_with(",0.200000,false,0.000000,0.200000"), "{b}");
+    assert!(b.ends_with(",0.200000,false,0.000000,0.200000,step_infeasible,6"), "{b}");
     let a = lines.iter().find(|l| l.starts_with("a,proposed,")).expect("row a/proposed");
-    assert!(a.ends_with(",true,0.400000,0.050000"), "{a}");
+    assert!(a.ends_with(",true,0.400000,0.050000,,1"), "{a}");
     assert!(md.contains("within the budget Δ = 0.1: 1 of 2 (a path ending at the goal configuration cannot solve the others within Δ; one reaching the goal pose in another arm configuration may); median goal risk 0.0500."), "{md}");
     assert!(md.contains("Candidate sphere inflation used: 0.4 on 1, 0 on 2 "), "{md}");
     for f in ["risk_cdf.png", "calibration.png"] {

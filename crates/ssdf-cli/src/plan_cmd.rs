@@ -253,6 +253,17 @@ pub struct PathFile {
     /// Proposed: what settled the risk bound: `model` (the distance model itself, the paper)
     /// or `exact_geometry` (`--certify exact`).
     pub risk_certified_by: Option<String>,
+    /// Proposed, not solved: why the kept run of Alg. 1 stopped (`budget_spent`,
+    /// `step_infeasible`, `retries_exhausted`, `start_unreachable`, `step_limit`); null otherwise.
+    #[serde(default)]
+    pub failure: Option<String>,
+    /// Proposed: candidates tried (each with one run of Alg. 1 per direction), null for the
+    /// baselines.
+    #[serde(default)]
+    pub attempts: Option<usize>,
+    /// Proposed: why each failed attempt stopped, in order (the values of `failure`).
+    #[serde(default)]
+    pub attempt_failures: Vec<String>,
 }
 
 impl PlanArgs {
@@ -360,6 +371,9 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         approach_m: None,
         reversed: None,
         risk_certified_by: None,
+        failure: None,
+        attempts: None,
+        attempt_failures: Vec::new(),
     };
     if a.method == Method::Inflated {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
@@ -431,6 +445,9 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             file.risk_bound = Some(out.risk_bound);
             file.waypoint_risk = out.waypoint_risk.clone();
             file.status = snake(&out.status);
+            file.failure = out.failure.as_ref().map(snake);
+            file.attempts = Some(multi.attempts);
+            file.attempt_failures = multi.attempt_failures.iter().map(snake).collect();
             file.final_position_error_m = Some(out.final_position_error_m);
             file.final_orientation_error_rad = Some(out.final_orientation_error_rad);
             file.path_length_rad = path_length(&out.path);

@@ -78,6 +78,23 @@ fn dataset_train_query_eval_pipeline() {
             let r: f64 = v["waypoint_risk"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).sum();
             assert!((r - v["risk_bound"].as_f64().unwrap()).abs() < 1e-9);
             assert!(v["risk_bound"].as_f64().unwrap() <= 0.1 + 1e-9);
+            // Why it stopped: null exactly when solved; one reason per failed attempt (no
+            // candidate at all: RRT-Connect's status, no attempts recorded).
+            if v["attempts"].is_null() {
+                assert!(["no_solution", "timeout", "invalid_endpoints"].contains(&status), "{status}");
+                continue;
+            }
+            let attempts = v["attempts"].as_u64().expect("attempts") as usize;
+            let failures = v["attempt_failures"].as_array().expect("attempt_failures");
+            assert!(attempts >= 1 && failures.len() <= attempts, "{attempts} attempts, {failures:?}");
+            let reasons = ["budget_spent", "step_infeasible", "retries_exhausted", "start_unreachable", "step_limit"];
+            assert!(failures.iter().all(|f| reasons.contains(&f.as_str().unwrap())), "{failures:?}");
+            if status == "solved" {
+                assert!(v["failure"].is_null());
+                assert_eq!(failures.len(), attempts - 1);
+            } else {
+                assert!(reasons.contains(&v["failure"].as_str().expect("an unsolved plan names its reason")));
+            }
         }
     }
     fails_with(

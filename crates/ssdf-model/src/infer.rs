@@ -130,6 +130,15 @@ pub struct NeuralSdf {
 
 const CHUNK: usize = 128;
 
+/// Rows per parallel chunk: at most [`CHUNK`], and a chunk count that is a multiple of the
+/// thread count, so that every core gets the same number of rows (a planner's calls hold a few
+/// hundred points: 270 rows in chunks of 128 leave one core a third idle).
+fn chunk_rows(rows: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    let chunks = rows.div_ceil(CHUNK).div_ceil(threads) * threads;
+    rows.div_ceil(chunks.max(1)).clamp(1, CHUNK)
+}
+
 impl NeuralSdf {
     /// Loads a model directory (`config.json` + `model.safetensors`).
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
@@ -205,19 +214,20 @@ impl NeuralSdf {
         out.std.resize(rows * k, 0.0);
         out.dmean_dq.resize(if with_jacobian { rows * k * n } else { 0 }, 0.0);
         let d = input_dim(n);
-        let jac_chunk = if with_jacobian { CHUNK * k * n } else { 1 };
+        let chunk = chunk_rows(rows);
+        let jac_chunk = if with_jacobian { chunk * k * n } else { 1 };
         let mut empty: Vec<f64> = Vec::new();
         let jac_out: &mut Vec<f64> = if with_jacobian { &mut out.dmean_dq } else { &mut empty };
         // An empty Jacobian output still needs one (empty) chunk per point chunk to zip with.
-        let n_chunks = rows.div_ceil(CHUNK);
+        let n_chunks = rows.div_ceil(chunk);
         if !with_jacobian {
             jac_out.resize(n_chunks, 0.0);
         }
         out.mean
-            .par_chunks_mut(CHUNK * k)
-            .zip(out.std.par_chunks_mut(CHUNK * k))
+            .par_chunks_mut(chunk * k)
+            .zip(out.std.par_chunks_mut(chunk * k))
             .zip(jac_out.par_chunks_mut(jac_chunk))
-            .zip(points.par_chunks(CHUNK).zip(qs.par_chunks(CHUNK * n)))
+            .zip(points.par_chunks(chunk).zip(qs.par_chunks(chunk * n)))
             .for_each_init(
                 || (Cache::default(), Vec::new(), Vec::new(), Vec::new()),
                 |(cache, input, qf, jac), (((mean, std), dq), (pts, qrows))| {
@@ -334,14 +344,15 @@ impl DistanceModel for NeuralSdf {
         let qf = self.wrapped_q(q);
         let d = input_dim(n);
         // Pairs per chunk of points, with their positions in `pairs`.
-        let n_chunks = points.len().div_ceil(CHUNK);
+        let chunk = chunk_rows(points.len());
+        let n_chunks = points.len().div_ceil(chunk);
         let mut by_chunk: Vec<Vec<(usize, (usize, usize))>> = vec![Vec::new(); n_chunks];
         for (i, &(r, kk)) in pairs.iter().enumerate() {
-            by_chunk[r / CHUNK].push((i, (r % CHUNK, kk)));
+            by_chunk[r / chunk].push((i, (r % chunk, kk)));
         }
         type ChunkOut = (Vec<f32>, Vec<f32>, Vec<f32>);
         let results: Vec<ChunkOut> = points
-            .par_chunks(CHUNK)
+            .par_chunks(chunk)
             .zip(by_chunk.par_iter())
             .map(|(pts, local)| {
                 let r = pts.len();

@@ -429,12 +429,14 @@ pub fn solve_ccik(prob: &CcikProblem, settings: &CcikSettings) -> CcikSolution {
     }
     let mut iters = 0;
     let mut rounds = 0;
+    let mut warm: Option<(DVector<f64>, f64)> = None;
+    let mut first_min_risk = None;
     loop {
         rounds += 1;
         let subset: Vec<usize> = kept_idx.iter().zip(&in_set).filter(|(_, &w)| w).map(|(&i, _)| i).collect();
         let kept = Kept::new(prob, &subset);
-        let r = solve_reduced(prob, settings, &kept, &rows, budget, &mut iters);
-        let Reduced::Solved { x, min_risk } = r else {
+        let r = solve_reduced(prob, settings, &kept, &rows, budget, &mut iters, warm.as_ref().map(|(x, t)| (x, *t)));
+        let Reduced::Solved { x, min_risk, t } = r else {
             // The working set's own minimum risk exceeds the budget: so does the full set's.
             let Reduced::Infeasible { x, risk } = r else { unreachable!() };
             return CcikSolution {
@@ -452,6 +454,9 @@ pub fn solve_ccik(prob: &CcikProblem, settings: &CcikSettings) -> CcikSolution {
                 rounds,
             };
         };
+        // A warm-started round runs no phase 1: the minimum risk found by an earlier one stands.
+        let min_risk = min_risk.or(first_min_risk);
+        first_min_risk = min_risk;
         let mut missing = false;
         for (w, &i) in in_set.iter_mut().zip(&kept_idx) {
             if !*w && prob.bound.value(x_of(i, x.as_slice())) >= settings.working_set_tail {
@@ -465,6 +470,7 @@ pub fn solve_ccik(prob: &CcikProblem, settings: &CcikSettings) -> CcikSolution {
                 // Within the cut-off everywhere but over budget by the pairs beyond it: take all.
                 in_set.iter_mut().for_each(|w| *w = true);
             }
+            warm = Some((x, t));
             continue;
         }
         // The reported risk is the Boole sum over every kept pair (not only the working set).
@@ -487,11 +493,23 @@ pub fn solve_ccik(prob: &CcikProblem, settings: &CcikSettings) -> CcikSolution {
 }
 
 enum Reduced {
-    Solved { x: DVector<f64>, min_risk: Option<f64> },
-    Infeasible { x: Vec<f64>, risk: f64 },
+    /// `t`: the barrier weight it ended at (a warm start for the next round).
+    Solved {
+        x: DVector<f64>,
+        min_risk: Option<f64>,
+        t: f64,
+    },
+    Infeasible {
+        x: Vec<f64>,
+        risk: f64,
+    },
 }
 
-/// Phase 1 (if needed) and phase 2 of the barrier method on one set of pairs.
+/// Phase 1 (if needed) and phase 2 of the barrier method on one set of pairs. `warm`: the
+/// previous working-set round's solution and final barrier weight; where it is strictly
+/// feasible for this set, phase 2 resumes from it one barrier step back instead of starting
+/// over from Δq = 0 (the added pairs are those whose tails just reached the cut-off, so the
+/// optimum moves little).
 fn solve_reduced(
     prob: &CcikProblem,
     settings: &CcikSettings,
@@ -499,9 +517,25 @@ fn solve_reduced(
     rows: &[(DVector<f64>, f64)],
     budget: f64,
     iters: &mut usize,
+    warm: Option<(&DVector<f64>, f64)>,
 ) -> Reduced {
     let n = prob.lower.len();
     let m = rows.len() as f64 + 1.0;
+    if let Some((x0, t0)) = warm {
+        if rows.iter().all(|(a, c)| a.dot(x0) < *c) && kept.value(prob.bound, x0) < budget {
+            let b2 = Barrier { prob, kept, rows: rows.to_vec(), phase1: false, budget };
+            let mut x = x0.clone();
+            let mut t = t0 / settings.barrier_growth;
+            loop {
+                b2.centre(t, &mut x, settings.max_newton, iters, None);
+                if m / t < settings.gap_tolerance {
+                    break;
+                }
+                t *= settings.barrier_growth;
+            }
+            return Reduced::Solved { x, min_risk: None, t };
+        }
+    }
     // Start at Δq = 0, nudged off box faces it sits on (a waypoint on a joint limit leaves a
     // 1e-9 sliver; from there the barrier's Newton steps only double the distance each time).
     let mut x: DVector<f64> = DVector::zeros(n);
@@ -550,5 +584,5 @@ fn solve_reduced(
         }
         t *= settings.barrier_growth;
     }
-    Reduced::Solved { x, min_risk }
+    Reduced::Solved { x, min_risk, t }
 }

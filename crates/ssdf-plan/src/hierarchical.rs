@@ -11,14 +11,15 @@
 //! Per step:
 //! * **Culling**, in two stages. (1) Exact robot geometry, observed centres: a (link, sphere)
 //!   pair is dropped when x_cull = (d_geo − r − reach_k − ε_model)/σ_cull ≥ `cull_sigmas`, where
-//!   reach_k bounds how far any point of link k can move inside the trust box (first order in
-//!   each joint, from the joint axes and the link's bounding sphere), ε_model = 5 cm bounds the
-//!   network's distance error and σ_cull = 3 cm its σ. (2) The network's own μ and σ (a
-//!   forward pass without Jacobians, ~8× cheaper): a remaining pair is dropped when
-//!   x = (μ − r − reach_k)/σ ≥ `cull_sigmas`, i.e. its linearised margin stays beyond the
-//!   cut-off anywhere in the trust box (assuming |∇μᵀΔq| ≤ reach_k, true of the geometric
-//!   distance). Either way the dropped pairs add Σ G(x) to the step's risk, so the bound stays
-//!   honest. (3) Jacobians ∂μ/∂q (the expensive part of the network) are computed only for
+//!   reach_k is how far link k is assumed to move in one step: the trust box's first-order
+//!   bound (from the joint axes and the link's bounding sphere), capped at `step_reach_m`
+//!   (10 cm; uncapped, the gripper's is 0.7 m and every sphere of a tabletop scene is kept);
+//!   ε_model = 5 cm bounds the network's distance error and σ_cull = 3 cm its σ. (2) The
+//!   network's own μ and σ (a forward pass without Jacobians, ~8× cheaper): a remaining pair is
+//!   dropped when x = (μ − r − reach_k)/σ ≥ `cull_sigmas`. Either way the dropped pairs add
+//!   Σ G(x) ≥ their tails at the waypoint to its risk, so the bound stays honest; the reach
+//!   only decides which pairs the step sees (a step that brings a dropped pair close pays for
+//!   it at the new waypoint's fresh evaluation, and is retried if that breaks the budget). (3) Jacobians ∂μ/∂q (the expensive part of the network) are computed only for
 //!   the kept pairs whose tail at the current waypoint is ≥ `jacobian_tail` (1e-15: within
 //!   ~16 cm at σ = 2 cm), through [`DistanceModel::eval_pair_jacobians`] (the network: one
 //!   reverse-mode pass per pair instead of 8 forward-mode tangents per sphere for all 11
@@ -26,7 +27,7 @@
 //!   evaluation counts them exactly. On problem 0 the sphere-level form cut the model time per
 //!   plan 4× (0.48 → 0.11 s exact geometry, 0.64 → 0.22 s network); the pair-level reverse
 //!   mode then 0.28 → 0.17 s (network, stage 10; `docs/RESULTS.md` point 5). (4) Chain events
-//!   get unit normals ∇ₓμ by central differences (±5 mm) on the spheres with a pair whose tail
+//!   get unit normals ∇ₓμ by forward differences (+5 mm) on the spheres with a pair whose tail
 //!   is ≥ 1e-9; the others are counted in full.
 //! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
 //!   waypoint's bound is, with Boole accounting, the larger of the linearised bound from its
@@ -132,6 +133,14 @@ pub struct SafePlanSettings {
     /// 0.016 / 0.015 / 0.016 / 0.017; with the shipped network (partial paths, none solved) w_c
     /// = 0 → 30 cut the paths above their bound from 9 to 2 of 50.
     pub candidate_weight: f64,
+    /// The longest move of a link that culling assumes for one step (m); `None` = the trust
+    /// box's own first-order bound (0.15 rad on all 8 joints at once: up to 0.7 m for the
+    /// gripper, so every sphere of a tabletop scene is kept). Culling only chooses which pairs
+    /// the step sees and which the network evaluates: a culled pair's tail is still bounded at
+    /// its waypoint (its margin minus this reach), every new waypoint is evaluated afresh (a
+    /// step that brought a culled pair close pays for it there, and is retried if that breaks
+    /// the budget), so the reported bound does not depend on it.
+    pub step_reach_m: Option<f64>,
     /// The CCIK solver's settings.
     pub ccik: CcikSettings,
 }
@@ -160,6 +169,7 @@ impl Default for SafePlanSettings {
             goal_step_rad: GOAL_STEP_RAD,
             direction: PlanDirection::Both,
             candidate_weight: 30.0,
+            step_reach_m: Some(STEP_REACH_M),
             // A looser duality gap than the solver's own default (1e-7): Alg. 1's objectives are
             // ~10–1000 (pose weights 1000 per m²), so 1e-5 is a relative 1e-6–1e-8, Δq moves
             // by ~1e-4 rad, and the risk of the returned Δq is still evaluated exactly (Boole
@@ -202,6 +212,9 @@ impl SafePlanSettings {
         check(nonneg(self.jacobian_tail) && self.jacobian_tail < 1.0, "jacobian_tail", || {
             format!("must be in [0, 1), got {}", self.jacobian_tail)
         })?;
+        if let Some(r) = self.step_reach_m {
+            check(nonneg(r), "step_reach_m", || format!("must be ≥ 0 m, got {r}"))?;
+        }
         check(pos(self.goal_step_rad), "goal_step_rad", || format!("must be > 0, got {}", self.goal_step_rad))?;
         check(pos(self.goal_position_tolerance_m), "goal_position_tolerance_m", || {
             format!("must be > 0, got {}", self.goal_position_tolerance_m)
@@ -264,6 +277,23 @@ pub enum SafePlanStatus {
     NoCandidate,
 }
 
+/// Why a run of Alg. 1 stopped short of the goal ([`SafePlanOutcome::failure`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafePlanFailure {
+    /// The risk budget Δ was spent before the goal.
+    BudgetSpent,
+    /// A CCIK step (Prob. 2) had no solution within the remaining budget.
+    StepInfeasible,
+    /// Every retry of a step (trust box halved each time) left a waypoint whose fresh bound
+    /// broke the budget or whose segment touched a noise-free obstacle or the robot itself.
+    RetriesExhausted,
+    /// Reversed: the final step onto the start configuration was rejected.
+    StartUnreachable,
+    /// The step limit (candidate waypoints + `max_goal_steps`) ran out.
+    StepLimit,
+}
+
 /// Result, statistics and timings.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SafePlanOutcome {
@@ -278,6 +308,9 @@ pub struct SafePlanOutcome {
     pub risk_bound: f64,
     /// Index of the failing step, if infeasible.
     pub failed_step: Option<usize>,
+    /// Why the run stopped short of the goal (`None` when solved).
+    #[serde(default)]
+    pub failure: Option<SafePlanFailure>,
     /// Final tip position error (m).
     pub final_position_error_m: f64,
     /// Final tip orientation error (rad).
@@ -330,7 +363,8 @@ struct Planner<'a> {
 }
 
 impl Planner<'_> {
-    /// Upper bound on how far any point of each distance link moves in the trust box.
+    /// How far any point of each distance link may move in one step, as culling assumes: the
+    /// trust box's first-order bound, capped at [`SafePlanSettings::step_reach_m`].
     fn reach(&self, poses: &LinkPoses) -> Vec<f64> {
         let tr = self.s.trust_region;
         self.links
@@ -344,18 +378,22 @@ impl Planner<'_> {
                 while let Some(j) = cur {
                     let joint = &self.robot.joints()[j];
                     if self.robot.group().contains(&j) {
-                        reach += match joint.kind {
-                            JointKind::Prismatic => tr,
-                            JointKind::Revolute | JointKind::Continuous => {
-                                let o = poses.world_from_link(joint.parent) * joint.parent_from_joint;
-                                tr * ((c - Point3::from(o.translation.vector)).norm() + rho)
-                            }
-                            JointKind::Fixed => 0.0,
-                        };
+                        reach += tr
+                            * match joint.kind {
+                                JointKind::Prismatic => 1.0,
+                                JointKind::Revolute | JointKind::Continuous => {
+                                    let o = poses.world_from_link(joint.parent) * joint.parent_from_joint;
+                                    (c - Point3::from(o.translation.vector)).norm() + rho
+                                }
+                                JointKind::Fixed => 0.0,
+                            };
                     }
                     cur = self.robot.links()[joint.parent].parent_joint;
                 }
-                reach
+                match self.s.step_reach_m {
+                    Some(cap) => reach.min(cap),
+                    None => reach,
+                }
             })
             .collect()
     }
@@ -489,11 +527,12 @@ impl Planner<'_> {
         Step { pairs, culled_mass, fresh_risk, events }
     }
 
-    /// The kept pairs as chain events: margins from `pairs`; unit normals ∇ₓμ by central
-    /// differences of the model in the sphere centre (±`NORMAL_STEP_M`: smoothed at the scale
-    /// of the sensor's noise rather than the network's sub-millimetre kinks; one Jacobian-free
-    /// pass over 6 points per sphere) for the spheres with a pair of tail ≥ `NORMAL_TAIL`. The
-    /// other pairs get no normal, hence no parent: they are counted in full.
+    /// The kept pairs as chain events: margins from `pairs`; unit normals ∇ₓμ by forward
+    /// differences of the model from the sphere centre (+`NORMAL_STEP_M` along each axis, the
+    /// centre's μ from the waypoint's evaluation: smoothed at the scale of the sensor's noise
+    /// rather than the network's sub-millimetre kinks; one Jacobian-free pass over 3 points
+    /// per sphere) for the spheres with a pair of tail ≥ `NORMAL_TAIL`. The other pairs get no
+    /// normal, hence no parent: they are counted in full.
     fn events(&mut self, q: &[f64], kept: &[(usize, Vec<bool>, usize)], pairs: &[RiskPair]) -> Vec<ChainEvent> {
         let t0 = Instant::now();
         let bound = self.s.bound;
@@ -504,15 +543,13 @@ impl Planner<'_> {
             let count = mask.iter().filter(|&&m| m).count();
             let wanted = pairs[first..first + count].iter().any(|p| bound.value(p.margin_m / p.sigma_m) >= NORMAL_TAIL);
             first += count;
-            normal_row.push(wanted.then_some(pts.len() / 6));
+            normal_row.push(wanted.then_some(pts.len() / 3));
             if wanted {
                 let c = self.spheres[*si].0;
                 for axis in 0..3 {
-                    for sign in [1.0, -1.0] {
-                        let mut p = c;
-                        p[axis] += sign * NORMAL_STEP_M;
-                        pts.push(p);
-                    }
+                    let mut p = c;
+                    p[axis] += NORMAL_STEP_M;
+                    pts.push(p);
                 }
             }
         }
@@ -530,10 +567,9 @@ impl Planner<'_> {
                 }
                 let pair = it.next().expect("one pair per kept mask entry");
                 let x = pair.margin_m / pair.sigma_m;
+                let centre = pair.margin_m + self.spheres[*si].1 + self.s.model_margin_m;
                 let normal = row.and_then(|row| {
-                    let g: [f64; 3] = std::array::from_fn(|axis| {
-                        (e.mean(row * 6 + 2 * axis, j) - e.mean(row * 6 + 2 * axis + 1, j)) / (2.0 * NORMAL_STEP_M)
-                    });
+                    let g: [f64; 3] = std::array::from_fn(|axis| (e.mean(row * 3 + axis, j) - centre) / NORMAL_STEP_M);
                     let norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
                     (norm > 0.1 && norm.is_finite()).then(|| [g[0] / norm, g[1] / norm, g[2] / norm])
                 });
@@ -663,8 +699,17 @@ pub const GOAL_STEP_M: f64 = 0.03;
 /// Default [`SafePlanSettings::goal_step_rad`].
 pub const GOAL_STEP_RAD: f64 = 0.15;
 
-/// Central-difference step of the normals ∇ₓμ (m).
+/// Step of the normals' forward differences ∇ₓμ ≈ (μ(c + h e_a) − μ(c))/h (m), from the
+/// waypoint's own μ at the centre: 3 model points per sphere. Central differences (±5 mm, 6
+/// points, until 2026-12-18) gave the same solved set on the paper set with the shipped
+/// network (41 of 50, every path within its bound) at twice the points; steps of 1.5 / 2 / 3
+/// cm (and central ±2 cm, the sensor's σ) solved 41 / 40 / 42 (41), none above its bound —
+/// the budget's edge, not a trend (`docs/RESULTS.md` point 5).
 const NORMAL_STEP_M: f64 = 0.005;
+
+/// Default [`SafePlanSettings::step_reach_m`] (m): a step that follows the candidate's
+/// 0.15 rad spacing moves the hand by ~5–10 cm.
+pub const STEP_REACH_M: f64 = 0.1;
 
 /// Chain events get normals (and so parents) only on spheres with a pair whose tail is at least
 /// this; the others are counted in full, at most this much per pair and waypoint.
@@ -852,6 +897,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
     ];
     let mut status = SafePlanStatus::GoalNotReached;
     let mut failed_step = None;
+    let mut failure = None;
     let total_steps = way.len() - 1 + settings.max_goal_steps;
     // The goal configuration's clearances (the candidate ends there).
     robot.fk_unchecked(&goal_q, &mut target_poses);
@@ -900,6 +946,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         let remaining = settings.risk_budget - spent;
         if remaining <= 0.0 {
             status = SafePlanStatus::Infeasible;
+            failure = Some(SafePlanFailure::BudgetSpent);
             failed_step = Some(i);
             break;
         }
@@ -978,6 +1025,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
             ccik_times.push(t0.elapsed().as_secs_f64());
             if sol.status == CcikStatus::Infeasible {
                 status = SafePlanStatus::Infeasible;
+                failure = Some(SafePlanFailure::StepInfeasible);
                 failed_step = Some(i);
                 break;
             }
@@ -994,7 +1042,8 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         // The deterministic rows hold to first order only: a step whose segment touches a
         // noise-free obstacle or the robot itself (at the collision checker's resolution) is
         // retried with half the trust box, like one whose new waypoint breaks the budget.
-        let accepted = deterministic.motion_valid(robot, &q, &q_new, &mut check_poses) && {
+        let motion_ok = deterministic.motion_valid(robot, &q, &q_new, &mut check_poses);
+        let accepted = motion_ok && {
             robot.fk_unchecked(&q_new, &mut poses);
             let ev = planner.evaluate(&q_new, &poses);
             pairs_total += ev.pairs.len();
@@ -1027,17 +1076,22 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
             retries = 0;
         } else if snap {
             status = SafePlanStatus::Infeasible;
+            failure = Some(SafePlanFailure::StartUnreachable);
             failed_step = Some(i);
             break;
         } else {
             if retries >= MAX_RETRIES {
                 status = SafePlanStatus::Infeasible;
+                failure = Some(SafePlanFailure::RetriesExhausted);
                 failed_step = Some(i);
                 break;
             }
             retries += 1;
             shrink *= 0.5;
         }
+    }
+    if status == SafePlanStatus::GoalNotReached {
+        failure = Some(SafePlanFailure::StepLimit);
     }
     if reverse {
         path.reverse();
@@ -1060,6 +1114,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         path,
         waypoint_risk,
         failed_step,
+        failure,
         final_position_error_m: (err[0] * err[0] + err[1] * err[1] + err[2] * err[2]).sqrt(),
         final_orientation_error_rad: (err[3] * err[3] + err[4] * err[4] + err[5] * err[5]).sqrt(),
         steps,
@@ -1177,6 +1232,9 @@ pub struct CandidatesOutcome {
     /// Candidates tried (each with one Alg. 1 run, or two with [`PlanDirection::Both`] where the
     /// reversed run fails).
     pub attempts: usize,
+    /// Why each failed attempt's Alg. 1 run stopped, in order (a run without a reason — no
+    /// candidate — is left out).
+    pub attempt_failures: Vec<SafePlanFailure>,
     /// Time spent here planning candidates: the approach, RRT-Connect runs (s).
     pub extra_candidate_time_s: f64,
     /// Time spent in Alg. 1 over all attempts (s).
@@ -1217,6 +1275,7 @@ pub fn plan_safe_candidates(
         ((out.status == crate::RrtStatus::Solved).then_some(out.path), out.status)
     };
     let mut tried = 0;
+    let mut failures = Vec::new();
     for k in 0..c.max_attempts.max(1) {
         // An RRT-Connect run that hit its time limit ends the attempts: the next seeds face the
         // same scene (MotionBenchMaker table_pick scene 25 spent 6 × 10 s without this).
@@ -1273,6 +1332,7 @@ pub fn plan_safe_candidates(
         };
         let out = plan_safe_certified(robot, model, certifier, spheres, noise_free, &cand, tip, goal_pose, settings);
         safe += out.total_time_s;
+        failures.extend(out.failure);
         let solved = out.status == SafePlanStatus::Solved;
         // A reversed partial path does not start at the start: any forward one is kept first.
         let key = |o: &SafePlanOutcome| (o.reversed, o.final_position_error_m);
@@ -1285,6 +1345,7 @@ pub fn plan_safe_candidates(
                 seed: s,
                 approach_m,
                 attempts: 0,
+                attempt_failures: Vec::new(),
                 extra_candidate_time_s: 0.0,
                 safe_time_s: 0.0,
             });
@@ -1292,6 +1353,7 @@ pub fn plan_safe_candidates(
         if solved {
             let mut b = best.expect("just set");
             b.attempts = k + 1;
+            b.attempt_failures = failures;
             b.extra_candidate_time_s = extra;
             b.safe_time_s = safe;
             return b;
@@ -1309,6 +1371,7 @@ pub fn plan_safe_candidates(
                 waypoint_risk: vec![0.0],
                 risk_bound: 0.0,
                 failed_step: None,
+                failure: None,
                 final_position_error_m: (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt(),
                 final_orientation_error_rad: (e[3] * e[3] + e[4] * e[4] + e[5] * e[5]).sqrt(),
                 steps: 0,
@@ -1324,11 +1387,13 @@ pub fn plan_safe_candidates(
             seed: c.seed,
             approach_m: None,
             attempts: 0,
+            attempt_failures: Vec::new(),
             extra_candidate_time_s: 0.0,
             safe_time_s: 0.0,
         }
     });
     b.attempts = if b.candidate.is_empty() { 0 } else { tried };
+    b.attempt_failures = failures;
     b.extra_candidate_time_s = extra;
     b.safe_time_s = safe;
     b

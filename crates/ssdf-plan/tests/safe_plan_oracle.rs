@@ -386,3 +386,38 @@ fn exact_certification_keeps_the_bound_of_an_optimistic_model() {
         certified.risk_bound
     );
 }
+
+/// Tight budgets on a cluttered problem stop Alg. 1 early: every unsolved run must say why
+/// (`failure`) and where (`failed_step`, except when the step limit ran out), keep its bound
+/// within Δ (or the goal's own risk, where that alone exceeds Δ), and a solved run must carry
+/// no reason.
+#[test]
+fn failures_name_their_reason_and_keep_the_bound() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(0, |_| true);
+    let mut reasons = Vec::new();
+    for budget in [0.004, 0.008, 0.015, 0.03] {
+        let s = SafePlanSettings {
+            risk_budget: budget,
+            risk_accounting: ssdf_plan::RiskAccounting::Chain,
+            direction: ssdf_plan::PlanDirection::Reverse,
+            ..Default::default()
+        };
+        let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+        // The run's first waypoint (reversed: the goal configuration, the path's last) is
+        // charged whatever its own risk; nothing after it may break Δ.
+        let own = *out.waypoint_risk.last().unwrap();
+        assert!(out.risk_bound <= budget.max(own) + 1e-12, "bound {} above Δ = {budget} (goal: {own})", out.risk_bound);
+        match out.status {
+            SafePlanStatus::Solved => assert_eq!(out.failure, None),
+            _ => {
+                let f = out.failure.expect("an unsolved run names its reason");
+                if f != ssdf_plan::SafePlanFailure::StepLimit {
+                    assert!(out.failed_step.is_some(), "Δ = {budget}: {f:?} without a failing step");
+                }
+                reasons.push(f);
+            }
+        }
+    }
+    eprintln!("reasons: {reasons:?}");
+    assert!(!reasons.is_empty(), "the tight budgets were expected to stop at least one run");
+}
