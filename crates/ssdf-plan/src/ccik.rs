@@ -318,6 +318,18 @@ impl Barrier<'_> {
         Some(v)
     }
 
+    /// Phase 2's outer loop from barrier weight `t` (m constraints): centre, grow t, until the
+    /// duality gap m/t is below the tolerance; returns the final t.
+    fn phase2(&self, settings: &CcikSettings, m: f64, x: &mut DVector<f64>, mut t: f64, iters: &mut usize) -> f64 {
+        loop {
+            self.centre(t, x, settings.max_newton, iters, None);
+            if m / t < settings.gap_tolerance {
+                return t;
+            }
+            t *= settings.barrier_growth;
+        }
+    }
+
     /// Newton centring at barrier weight t from a strictly feasible x.
     fn centre(&self, t: f64, x: &mut DVector<f64>, max_newton: usize, iters: &mut usize, stop_below: Option<f64>) {
         let n = x.len();
@@ -525,14 +537,7 @@ fn solve_reduced(
         if rows.iter().all(|(a, c)| a.dot(x0) < *c) && kept.value(prob.bound, x0) < budget {
             let b2 = Barrier { prob, kept, rows: rows.to_vec(), phase1: false, budget };
             let mut x = x0.clone();
-            let mut t = t0 / settings.barrier_growth;
-            loop {
-                b2.centre(t, &mut x, settings.max_newton, iters, None);
-                if m / t < settings.gap_tolerance {
-                    break;
-                }
-                t *= settings.barrier_growth;
-            }
+            let t = b2.phase2(settings, m, &mut x, t0 / settings.barrier_growth, iters);
             return Reduced::Solved { x, min_risk: None, t };
         }
     }
@@ -573,16 +578,10 @@ fn solve_reduced(
     let scale = 1.0 + prob.p_quad.amax() + prob.p_lin.amax() + prob.h;
     let f0 = b2.objective(&x, kept.value(prob.bound, &x));
     let f_lb = prob.p_quad.clone().cholesky().map(|c| -0.5 * prob.p_lin.dot(&c.solve(&prob.p_lin)));
-    let mut t = match f_lb {
+    let t0 = match f_lb {
         Some(lb) if f0 - lb > 0.0 => (m / (f0 - lb)).max(1.0 / scale),
         _ => 1.0 / scale,
     };
-    loop {
-        b2.centre(t, &mut x, settings.max_newton, iters, None);
-        if m / t < settings.gap_tolerance {
-            break;
-        }
-        t *= settings.barrier_growth;
-    }
+    let t = b2.phase2(settings, m, &mut x, t0, iters);
     Reduced::Solved { x, min_risk, t }
 }

@@ -19,9 +19,10 @@
 //!   dropped when x = (μ − r − reach_k)/σ ≥ `cull_sigmas`. Either way the dropped pairs add
 //!   Σ G(x) ≥ their tails at the waypoint to its risk, so the bound stays honest; the reach
 //!   only decides which pairs the step sees (a step that brings a dropped pair close pays for
-//!   it at the new waypoint's fresh evaluation, and is retried if that breaks the budget). (3) Jacobians ∂μ/∂q (the expensive part of the network) are computed only for
-//!   the kept pairs whose tail at the current waypoint is ≥ `jacobian_tail` (1e-15: within
-//!   ~16 cm at σ = 2 cm), through [`DistanceModel::eval_pair_jacobians`] (the network: one
+//!   it at the new waypoint's fresh evaluation, and is retried if that breaks the budget).
+//!   (3) Jacobians ∂μ/∂q (the expensive part of the network) are computed only for the kept
+//!   pairs whose tail at the current waypoint is ≥ `jacobian_tail` (1e-15: within ~16 cm at
+//!   σ = 2 cm), through [`DistanceModel::eval_pair_jacobians`] (the network: one
 //!   reverse-mode pass per pair instead of 8 forward-mode tangents per sphere for all 11
 //!   links); the other kept pairs enter the step as constants, and the new waypoint's fresh
 //!   evaluation counts them exactly. On problem 0 the sphere-level form cut the model time per
@@ -283,7 +284,10 @@ pub enum SafePlanStatus {
 pub enum SafePlanFailure {
     /// The risk budget Δ was spent before the goal.
     BudgetSpent,
-    /// A CCIK step (Prob. 2) had no solution within the remaining budget.
+    /// A CCIK step (Prob. 2) had no solution within its risk allowance: the remaining budget
+    /// (plus, with chain accounting, the current waypoint's own paid sum), scaled down on each
+    /// retry of the step — after a retry or two even Δq = 0 may exceed it
+    /// (`docs/RESULTS.md` point 4(j)).
     StepInfeasible,
     /// Every retry of a step (trust box halved each time) left a waypoint whose fresh bound
     /// broke the budget or whose segment touched a noise-free obstacle or the robot itself.
@@ -1042,8 +1046,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         // The deterministic rows hold to first order only: a step whose segment touches a
         // noise-free obstacle or the robot itself (at the collision checker's resolution) is
         // retried with half the trust box, like one whose new waypoint breaks the budget.
-        let motion_ok = deterministic.motion_valid(robot, &q, &q_new, &mut check_poses);
-        let accepted = motion_ok && {
+        let accepted = deterministic.motion_valid(robot, &q, &q_new, &mut check_poses) && {
             robot.fk_unchecked(&q_new, &mut poses);
             let ev = planner.evaluate(&q_new, &poses);
             pairs_total += ev.pairs.len();
