@@ -120,6 +120,19 @@ fn training_reduces_loss_and_model_round_trips() {
             assert!((full.std(r, k) - at_pairs.std(r, k)).abs() < 1e-5, "σ row {r} link {k}");
         }
     }
+    // Independent of how a batch is split into per-core chunks: every row of the 300-point
+    // batch equals the same point evaluated alone (one row, one chunk).
+    let mut one = DistanceEval::default();
+    for r in (0..many.len()).step_by(7).chain([many.len() - 1]) {
+        bound.eval_points(&wound, &many[r..r + 1], &mut one).unwrap();
+        for k in 0..11 {
+            assert!((full.mean(r, k) - one.mean(0, k)).abs() < 1e-5, "batched μ row {r} link {k}");
+            assert!((full.std(r, k) - one.std(0, k)).abs() < 1e-5, "batched σ row {r} link {k}");
+            for i in 0..8 {
+                assert!((full.dmean_dq(r, k)[i] - one.dmean_dq(0, k)[i]).abs() < 1e-4, "batched ∂μ/∂q row {r}");
+            }
+        }
+    }
     for (p, &(r, k)) in pairs.iter().enumerate() {
         for i in 0..8 {
             let (fwd, rev) = (full.dmean_dq(r, k)[i], g.dq(p)[i]);
