@@ -6,7 +6,7 @@ use std::path::Path;
 use rayon::prelude::*;
 use ssdf_robot::RobotModel;
 
-use crate::mlp::{encode, input_dim, Cache, StochasticSdfNet};
+use crate::mlp::{encode_rows, input_dim, Cache, StochasticSdfNet};
 use crate::train::{read_config, ModelConfig};
 use crate::ModelError;
 
@@ -99,6 +99,39 @@ pub trait DistanceModel: Sync {
             grads.dmean_dq.extend_from_slice(out.dmean_dq(r, k));
         }
         Ok(())
+    }
+    /// μ and σ of every link at every point (into `out`, without Jacobians), then ∂μ/∂q for
+    /// the (point index, link index) pairs that `select` chooses from those values (into
+    /// `grads`, in its order): a planner's screening and its step's gradients in one call.
+    /// The default runs [`Self::eval_points_no_jacobian`], then [`Self::eval_pair_jacobians`]
+    /// on the points the pairs name; [`NeuralSdf`] keeps the forward pass's activations, so
+    /// that the chosen points are not evaluated twice.
+    fn eval_points_select_pairs(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        select: &mut dyn FnMut(&DistanceEval) -> Vec<(usize, usize)>,
+        out: &mut DistanceEval,
+        grads: &mut PairGradients,
+    ) -> Result<(), ModelError> {
+        self.eval_points_no_jacobian(q, points, out)?;
+        let pairs = select(out);
+        check_pairs(&pairs, points.len(), out.n_links)?;
+        let mut row_of = vec![usize::MAX; points.len()];
+        let mut sub = Vec::new();
+        for &(r, _) in &pairs {
+            if row_of[r] == usize::MAX {
+                row_of[r] = sub.len();
+                sub.push(points[r]);
+            }
+        }
+        let remapped: Vec<(usize, usize)> = pairs.iter().map(|&(r, k)| (row_of[r], k)).collect();
+        if remapped.is_empty() {
+            grads.dof = out.dof;
+            grads.dmean_dq.clear();
+            return Ok(());
+        }
+        self.eval_pair_jacobians(q, &sub, &remapped, &mut DistanceEval::default(), grads)
     }
 }
 
@@ -235,10 +268,13 @@ impl NeuralSdf {
                     input.resize(r * d, 0.0);
                     qf.clear();
                     qf.extend(qrows.iter().enumerate().map(|(i, &v)| self.wrapped(i % n, v)));
-                    for (i, p) in pts.iter().enumerate() {
-                        let x = [p[0] as f32, p[1] as f32, p[2] as f32];
-                        encode(&qf[i * n..(i + 1) * n], &x, &mut input[i * d..(i + 1) * d]);
-                    }
+                    let qf: &[f32] = qf;
+                    encode_rows(
+                        r,
+                        |i| &qf[i * n..(i + 1) * n],
+                        |i| [pts[i][0] as f32, pts[i][1] as f32, pts[i][2] as f32],
+                        input,
+                    );
                     self.net.forward(input, r, cache, 1);
                     if with_jacobian {
                         jac.resize(r * k * n, 0.0);
@@ -329,6 +365,18 @@ impl DistanceModel for NeuralSdf {
         out: &mut DistanceEval,
         grads: &mut PairGradients,
     ) -> Result<(), ModelError> {
+        self.eval_points_select_pairs(q, points, &mut |_| pairs.to_vec(), out, grads)
+    }
+    /// The forward pass in chunks of points on all cores, keeping each chunk's activations;
+    /// then one reverse-mode pass per chosen pair on its chunk's activations.
+    fn eval_points_select_pairs(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        select: &mut dyn FnMut(&DistanceEval) -> Vec<(usize, usize)>,
+        out: &mut DistanceEval,
+        grads: &mut PairGradients,
+    ) -> Result<(), ModelError> {
         let n = self.net.n_q;
         let k = self.net.n_links;
         if q.len() != n {
@@ -340,34 +388,19 @@ impl DistanceModel for NeuralSdf {
         if let Some(v) = q.iter().chain(points.iter().flatten()).find(|v| !v.is_finite()) {
             return Err(ModelError::Settings { field: "input", message: format!("non-finite value {v}") });
         }
-        check_pairs(pairs, points.len(), k)?;
         let qf = self.wrapped_q(q);
         let d = input_dim(n);
-        // Pairs per chunk of points, with their positions in `pairs`.
         let chunk = chunk_rows(points.len());
-        let n_chunks = points.len().div_ceil(chunk);
-        let mut by_chunk: Vec<Vec<(usize, (usize, usize))>> = vec![Vec::new(); n_chunks];
-        for (i, &(r, kk)) in pairs.iter().enumerate() {
-            by_chunk[r / chunk].push((i, (r % chunk, kk)));
-        }
-        type ChunkOut = (Vec<f32>, Vec<f32>, Vec<f32>);
-        let results: Vec<ChunkOut> = points
+        let forwards: Vec<(Cache, Vec<[f32; 3]>)> = points
             .par_chunks(chunk)
-            .zip(by_chunk.par_iter())
-            .map(|(pts, local)| {
+            .map(|pts| {
                 let r = pts.len();
                 let mut input = vec![0.0f32; r * d];
                 let xs: Vec<[f32; 3]> = pts.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
-                for (i, x) in xs.iter().enumerate() {
-                    encode(&qf, x, &mut input[i * d..(i + 1) * d]);
-                }
+                encode_rows(r, |_| &qf, |i| xs[i], &mut input);
                 let mut cache = Cache::default();
                 self.net.forward(&input, r, &mut cache, 1);
-                let q_rows: Vec<f32> = qf.iter().copied().cycle().take(r * n).collect();
-                let lp: Vec<(usize, usize)> = local.iter().map(|&(_, p)| p).collect();
-                let mut dqx = vec![0.0f32; lp.len() * (n + 3)];
-                self.net.mean_gradients_pairs(&q_rows, &xs, &lp, &cache, &mut dqx, 1);
-                (std::mem::take(&mut cache.mean), std::mem::take(&mut cache.std), dqx)
+                (cache, xs)
             })
             .collect();
         out.rows = points.len();
@@ -376,12 +409,35 @@ impl DistanceModel for NeuralSdf {
         out.mean.clear();
         out.std.clear();
         out.dmean_dq.clear();
+        for (cache, _) in &forwards {
+            out.mean.extend(cache.mean.iter().map(|&v| v as f64));
+            out.std.extend(cache.std.iter().map(|&v| v as f64));
+        }
+        let pairs = select(out);
+        check_pairs(&pairs, points.len(), k)?;
+        // Pairs per chunk of points, with their positions in `pairs`.
+        let mut by_chunk: Vec<Vec<(usize, (usize, usize))>> = vec![Vec::new(); forwards.len()];
+        for (i, &(r, kk)) in pairs.iter().enumerate() {
+            by_chunk[r / chunk].push((i, (r % chunk, kk)));
+        }
+        let results: Vec<Vec<f32>> = forwards
+            .par_iter()
+            .zip(by_chunk.par_iter())
+            .map(|((cache, xs), local)| {
+                if local.is_empty() {
+                    return Vec::new();
+                }
+                let q_rows: Vec<f32> = qf.iter().copied().cycle().take(xs.len() * n).collect();
+                let lp: Vec<(usize, usize)> = local.iter().map(|&(_, p)| p).collect();
+                let mut dqx = vec![0.0f32; lp.len() * (n + 3)];
+                self.net.mean_gradients_pairs(&q_rows, xs, &lp, cache, &mut dqx, 1);
+                dqx
+            })
+            .collect();
         grads.dof = n;
         grads.dmean_dq.clear();
         grads.dmean_dq.resize(pairs.len() * n, 0.0);
-        for ((mean, std, dq), local) in results.iter().zip(&by_chunk) {
-            out.mean.extend(mean.iter().map(|&v| v as f64));
-            out.std.extend(std.iter().map(|&v| v as f64));
+        for (dq, local) in results.iter().zip(&by_chunk) {
             for (j, &(i, _)) in local.iter().enumerate() {
                 for (o, &v) in grads.dmean_dq[i * n..(i + 1) * n].iter_mut().zip(&dq[j * (n + 3)..j * (n + 3) + n]) {
                     *o = v as f64;

@@ -68,6 +68,45 @@ pub fn encode(q: &[f32], x: &[f32; 3], out: &mut [f32]) {
     }
 }
 
+/// Encodes many rows ([`encode`] each): `q_of(i)` gives row i's configuration; the sines and
+/// cosines of a configuration are reused while consecutive rows share it (a planner's batch
+/// holds one configuration and hundreds of points: 6 of 22 sines and cosines per row instead
+/// of 22). Bit-identical to [`encode`] row by row.
+pub fn encode_rows<'a>(
+    rows: usize,
+    q_of: impl Fn(usize) -> &'a [f32],
+    x_of: impl Fn(usize) -> [f32; 3],
+    out: &mut [f32],
+) {
+    if rows == 0 {
+        return;
+    }
+    let n_q = q_of(0).len();
+    let n = n_q + 3;
+    debug_assert_eq!(out.len(), rows * 3 * n);
+    let mut last: Option<&[f32]> = None;
+    let mut trig = vec![0.0f32; 2 * n_q];
+    for r in 0..rows {
+        let q = q_of(r);
+        if last != Some(q) {
+            for (i, v) in q.iter().enumerate() {
+                trig[i] = v.sin();
+                trig[n_q + i] = v.cos();
+            }
+            last = Some(q);
+        }
+        let o = &mut out[r * 3 * n..(r + 1) * 3 * n];
+        o[..n_q].copy_from_slice(q);
+        o[n..n + n_q].copy_from_slice(&trig[..n_q]);
+        o[2 * n..2 * n + n_q].copy_from_slice(&trig[n_q..]);
+        for (a, v) in x_of(r).iter().enumerate() {
+            o[n_q + a] = *v;
+            o[n + n_q + a] = v.sin();
+            o[2 * n + n_q + a] = v.cos();
+        }
+    }
+}
+
 /// Numerically stable softplus.
 #[inline]
 pub fn softplus(x: f32) -> f32 {
@@ -586,6 +625,23 @@ mod tests {
             }
         }
         assert!(norm2.sqrt() > 0.05, "gradients too small to test: {}", norm2.sqrt());
+    }
+
+    #[test]
+    fn encode_rows_equals_encode_row_by_row() {
+        // Runs of one configuration (the reused sines and cosines) and a change in between.
+        let qa = [0.1f32, -0.7, 1.3, 2.9, -3.1, 0.0, 0.5, -1.5];
+        let qb = [0.2f32, -0.6, 1.2, 2.8, -3.0, 0.1, 0.4, -1.4];
+        let qs: Vec<&[f32]> = vec![&qa, &qa, &qa, &qb, &qb, &qa];
+        let xs: Vec<[f32; 3]> = (0..qs.len()).map(|i| [0.1 * i as f32, -0.3, 1.1 - 0.2 * i as f32]).collect();
+        let d = input_dim(8);
+        let mut rows = vec![0.0f32; qs.len() * d];
+        encode_rows(qs.len(), |i| qs[i], |i| xs[i], &mut rows);
+        for i in 0..qs.len() {
+            let mut one = vec![0.0f32; d];
+            encode(qs[i], &xs[i], &mut one);
+            assert_eq!(&rows[i * d..(i + 1) * d], &one[..], "row {i}");
+        }
     }
 
     #[test]

@@ -139,6 +139,67 @@ fn training_reduces_loss_and_model_round_trips() {
             assert!((fwd - rev).abs() < 1e-4 * (1.0 + fwd.abs()), "pair {p} q{i}: forward {fwd} reverse {rev}");
         }
     }
+    // Screening and gradients in one call: the pairs are chosen from the call's own μ (the
+    // nearest link of every third point, and every link of the first point), and their
+    // gradients must be the forward-mode Jacobian's; the same through the trait's default
+    // (which evaluates the chosen points a second time), here by a wrapper that keeps only the
+    // required methods.
+    struct Plain<'a>(&'a NeuralSdf);
+    impl ssdf_model::DistanceModel for Plain<'_> {
+        fn link_names(&self) -> &[String] {
+            self.0.link_names()
+        }
+        fn dof(&self) -> usize {
+            self.0.dof()
+        }
+        fn eval_points(
+            &self,
+            q: &[f64],
+            points: &[[f64; 3]],
+            out: &mut DistanceEval,
+        ) -> Result<(), ssdf_model::ModelError> {
+            self.0.eval_points(q, points, out)
+        }
+    }
+    let choose = |e: &DistanceEval| -> Vec<(usize, usize)> {
+        let mut chosen: Vec<(usize, usize)> = (0..e.rows)
+            .step_by(3)
+            .map(|r| (r, (0..11).min_by(|&a, &b| e.mean(r, a).total_cmp(&e.mean(r, b))).unwrap()))
+            .collect();
+        chosen.extend((0..11).map(|k| (0, k)));
+        chosen
+    };
+    for model in [&bound as &dyn ssdf_model::DistanceModel, &Plain(&bound)] {
+        let (mut screened, mut g2) = (DistanceEval::default(), ssdf_model::PairGradients::default());
+        let mut chosen = Vec::new();
+        model
+            .eval_points_select_pairs(
+                &wound,
+                &many,
+                &mut |e| {
+                    chosen = choose(e);
+                    chosen.clone()
+                },
+                &mut screened,
+                &mut g2,
+            )
+            .unwrap();
+        assert_eq!(chosen, choose(&full), "the selection sees the call's own μ");
+        assert_eq!(g2.dmean_dq.len(), chosen.len() * 8);
+        for r in 0..many.len() {
+            for k in 0..11 {
+                assert!((full.mean(r, k) - screened.mean(r, k)).abs() < 1e-5, "screened μ row {r} link {k}");
+            }
+        }
+        for (p, &(r, k)) in chosen.iter().enumerate() {
+            for i in 0..8 {
+                let (fwd, rev) = (full.dmean_dq(r, k)[i], g2.dq(p)[i]);
+                assert!((fwd - rev).abs() < 1e-4 * (1.0 + fwd.abs()), "chosen pair {p} q{i}: {fwd} vs {rev}");
+            }
+        }
+        let bad = model.eval_points_select_pairs(&wound, &many, &mut |_| vec![(300, 0)], &mut screened, &mut g2);
+        assert!(bad.unwrap_err().to_string().contains("point 300"));
+    }
     let err = bound.eval_pair_jacobians(&wound, &many, &[(300, 0)], &mut at_pairs, &mut g).unwrap_err();
     assert!(err.to_string().contains("point 300"), "{err}");
     assert!(bound.eval_pair_jacobians(&wound, &many, &[(0, 11)], &mut at_pairs, &mut g).is_err());

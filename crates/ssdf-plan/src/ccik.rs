@@ -21,9 +21,22 @@
 //!   solution joins and the step is solved again (a pair left out moves the optimum by
 //!   ~h·φ(x)/σ, ≈ 1e-7 per pair). Measured on problem 0 (exact geometry): 13× less CCIK time
 //!   per plan (1.18 → 0.09 s), the path's bound unchanged to 4 digits.
-//! * Barrier start: Δq = 0 nudged 1 mm (rad) off the box faces it sits on (a waypoint on a
-//!   joint limit), and the first barrier weight from the gap estimate f(0) − min of the
-//!   quadratic; centring stops at a Newton decrement λ² < 1e-6.
+//! * Barrier start: the minimiser of (w/2)‖Δq‖² − Σ log(c − aᵀΔq) over the linear rows alone
+//!   (`precentre`, w = 1e6: ~1 mm off every row Δq = 0 sits on — a waypoint on a joint limit,
+//!   a shape at its clearance margin — and otherwise Δq = 0; from a 1e-9 sliver the barrier's
+//!   Newton steps, each evaluating every pair, only double the distance: ~25 of them), and
+//!   the first barrier weight from the gap estimate f(0) − min of the quadratic; centring
+//!   stops at a Newton decrement λ² below 1e-6 or 1e-3 · gap tolerance · t (a fixed 1e-6 is
+//!   below the barrier objective's rounding at the last weights, ~1e8, where the line search
+//!   crept on in steps of 1e-6 to the iteration limit).
+//! * Predictor: after each centring of phase 2 the iterate moves along the central path's
+//!   tangent to its first-order prediction at the next weight (dx/dt = −H⁻¹∇f at a centre,
+//!   extrapolated in 1/t), where that lowers the next barrier objective: the later centrings
+//!   then need 1–3 Newton steps instead of 5–8.
+//! * Measured on paper problems 0, 21 and 43 (network, whole plans): the three together cut
+//!   the pair evaluations of the CCIK by 25–65 % with the same paths (Δq to 1e-5 rad), and the
+//!   n = 8 Hessian runs on fixed-size arrays (the same sums, bit for bit): CCIK time per plan
+//!   0.25 → 0.14 s on problem 21 (`docs/RESULTS.md` point 5).
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -102,6 +115,11 @@ pub struct CcikSettings {
     /// Default 1e-12 (x ≈ 7 with the exact tail: such a pair moves the optimum by
     /// ~h·φ(7)/σ ≈ 1e-7 per pair).
     pub working_set_tail: f64,
+    /// After each centring of phase 2, step along the central path's tangent to its predicted
+    /// point at the next barrier weight (where that lowers the next barrier objective) before
+    /// centring again. Default true: the same optimum in fewer Newton steps (`docs/RESULTS.md`
+    /// point 5).
+    pub predictor: bool,
 }
 
 impl Default for CcikSettings {
@@ -112,6 +130,7 @@ impl Default for CcikSettings {
             gap_tolerance: 1e-7,
             max_newton: 60,
             working_set_tail: 1e-12,
+            predictor: true,
         }
     }
 }
@@ -231,6 +250,9 @@ impl Kept {
         range: std::ops::Range<usize>,
     ) -> (f64, Vec<f64>, Vec<f64>) {
         let n = self.n;
+        if n == 8 {
+            return self.eval_range_fixed::<8>(bound, dq, want_hess, range);
+        }
         let mut s = 0.0;
         let mut g = vec![0.0; n];
         let mut h = vec![0.0; if want_hess { n * n } else { 0 }];
@@ -250,6 +272,47 @@ impl Kept {
             }
         }
         (s, g, h)
+    }
+
+    /// [`Self::eval_range`] for n = N known at compile time (the arm's 8 joints): the same
+    /// operations in the same order (bit-identical), on fixed-size arrays the compiler
+    /// vectorises; the full n × n outer product instead of its upper triangle.
+    fn eval_range_fixed<const N: usize>(
+        &self,
+        bound: RiskBound,
+        dq: &[f64],
+        want_hess: bool,
+        range: std::ops::Range<usize>,
+    ) -> (f64, Vec<f64>, Vec<f64>) {
+        let dq: &[f64; N] = dq.try_into().expect("N joints");
+        let mut s = 0.0;
+        let mut g = [0.0; N];
+        let mut h = [[0.0; N]; N];
+        for i in range {
+            let gr: &[f64; N] = self.grads[i * N..(i + 1) * N].try_into().expect("N per pair");
+            let mut dot = 0.0;
+            for k in 0..N {
+                dot += gr[k] * dq[k];
+            }
+            let x = (self.margin[i] + dot) * self.inv_sigma[i];
+            let (v, d1, d2) = bound.eval(x);
+            s += v;
+            let c1 = d1 * self.inv_sigma[i];
+            for k in 0..N {
+                g[k] += c1 * gr[k];
+            }
+            if want_hess && d2 > 0.0 {
+                let c2 = d2 * self.inv_sigma[i] * self.inv_sigma[i];
+                for a in 0..N {
+                    let ca = c2 * gr[a];
+                    for b in 0..N {
+                        h[a][b] += ca * gr[b];
+                    }
+                }
+            }
+        }
+        let hv = if want_hess { h.iter().flatten().copied().collect() } else { Vec::new() };
+        (s, g.to_vec(), hv)
     }
 
     fn value(&self, bound: RiskBound, dq: &DVector<f64>) -> f64 {
@@ -308,6 +371,11 @@ impl Barrier<'_> {
 
     fn phi(&self, t: f64, x: &DVector<f64>) -> Option<f64> {
         let s = self.feasible(x)?;
+        Some(self.phi_at(t, x, s))
+    }
+
+    /// The barrier objective at a strictly feasible x whose risk sum S(x) = s is known.
+    fn phi_at(&self, t: f64, x: &DVector<f64>, s: f64) -> f64 {
         let mut v = t * self.objective(x, s);
         for (a, c) in &self.rows {
             v -= (c - a.dot(x)).ln();
@@ -315,30 +383,65 @@ impl Barrier<'_> {
         if !self.phase1 {
             v -= (self.budget - s).ln();
         }
-        Some(v)
+        v
     }
 
     /// Phase 2's outer loop from barrier weight `t` (m constraints): centre, grow t, until the
     /// duality gap m/t is below the tolerance; returns the final t.
+    /// After each centring the iterate is moved along the central path's tangent to its
+    /// predicted point at the next weight (see [`Self::centre`]) where that lowers the next
+    /// barrier objective.
     fn phase2(&self, settings: &CcikSettings, m: f64, x: &mut DVector<f64>, mut t: f64, iters: &mut usize) -> f64 {
+        let mu = settings.barrier_growth;
         loop {
-            self.centre(t, x, settings.max_newton, iters, None);
+            let tangent = self.centre(t, x, settings, iters, None);
             if m / t < settings.gap_tolerance {
                 return t;
             }
-            t *= settings.barrier_growth;
+            t *= mu;
+            if let (Some(d), true) = (tangent, settings.predictor) {
+                if let Some(v0) = self.phi(t, x) {
+                    let mut a = 1.0;
+                    for _ in 0..4 {
+                        let cand = &*x + &d * a;
+                        if matches!(self.phi(t, &cand), Some(v) if v < v0) {
+                            *x = cand;
+                            break;
+                        }
+                        a *= 0.5;
+                    }
+                }
+            }
         }
     }
 
-    /// Newton centring at barrier weight t from a strictly feasible x.
-    fn centre(&self, t: f64, x: &mut DVector<f64>, max_newton: usize, iters: &mut usize, stop_below: Option<f64>) {
+    /// Newton centring at barrier weight t from a strictly feasible x. Phase 2, centred:
+    /// returns the step to the central path's first-order prediction at weight μt. On the
+    /// central path t∇f + ∇B = 0, so dx/dt = −H⁻¹∇f with H the Newton Hessian; in s = 1/t
+    /// (in which the path is smooth, x(s) ≈ x* + c·s) the step from s = 1/t to 1/(μt) is
+    /// −(1 − 1/μ)·t·H⁻¹∇f, from the Cholesky factor at hand.
+    ///
+    /// Centring stops at a Newton decrement λ² below 1e-6, or in phase 2 below 1e-3 of the gap
+    /// tolerance times t (an objective within 1e-3 of that tolerance of the centre's: at the
+    /// last weights, ~1e8, a fixed 1e-6 is below the rounding of the barrier objective, and the
+    /// line search would creep along in steps of ~1e-6 to the iteration limit).
+    fn centre(
+        &self,
+        t: f64,
+        x: &mut DVector<f64>,
+        settings: &CcikSettings,
+        iters: &mut usize,
+        stop_below: Option<f64>,
+    ) -> Option<DVector<f64>> {
         let n = x.len();
-        for _ in 0..max_newton {
+        let mu = settings.barrier_growth;
+        let tol = if self.phase1 { 1e-6 } else { (1e-3 * settings.gap_tolerance * t).max(1e-6) };
+        for _ in 0..settings.max_newton {
             *iters += 1;
             let (s, gs, hs) = self.kept.eval(self.prob.bound, x, true);
             if let Some(stop) = stop_below {
                 if s < stop {
-                    return;
+                    return None;
                 }
             }
             let (mut grad, mut hess) = if self.phase1 {
@@ -349,10 +452,19 @@ impl Barrier<'_> {
                     (&self.prob.p_quad + &hs * self.prob.h) * t,
                 )
             };
+            // In place (the same operations as grad += a/u, hess += a·aᵀ/u², without the
+            // temporaries).
             for (a, c) in &self.rows {
                 let slack = c - a.dot(x);
-                grad += a / slack;
-                hess += a * a.transpose() / (slack * slack);
+                let s2 = slack * slack;
+                for i in 0..n {
+                    grad[i] += a[i] / slack;
+                    if a[i] != 0.0 {
+                        for j in 0..n {
+                            hess[(j, i)] += a[j] * a[i] / s2;
+                        }
+                    }
+                }
             }
             if !self.phase1 {
                 let slack = self.budget - s;
@@ -362,13 +474,17 @@ impl Barrier<'_> {
             for i in 0..n {
                 hess[(i, i)] += 1e-12;
             }
-            let Some(chol) = hess.clone().cholesky() else { return };
+            let chol = hess.clone().cholesky()?;
             let step = -chol.solve(&grad);
             let decrement = -grad.dot(&step);
-            if decrement < 1e-6 {
-                return;
+            if decrement < tol {
+                if self.phase1 {
+                    return None;
+                }
+                let grad_f = &self.prob.p_quad * &*x + &self.prob.p_lin + &gs * self.prob.h;
+                return Some(-chol.solve(&grad_f) * ((1.0 - 1.0 / mu) * t));
             }
-            let phi0 = self.phi(t, x).unwrap_or(f64::INFINITY);
+            let phi0 = self.phi_at(t, x, s);
             let mut a = 1.0;
             let mut moved = false;
             for _ in 0..60 {
@@ -383,10 +499,65 @@ impl Barrier<'_> {
                 a *= 0.5;
             }
             if !moved {
-                return;
+                return None;
             }
         }
+        None
     }
+}
+
+/// Weight of the proximity term in [`precentre`] (per rad²): a row at the origin ends about
+/// 1/√w = 1 mm (rad) away; a row 0.15 away moves the point by ~1/(0.15·w) ≈ 7e-6.
+const PRECENTRE_WEIGHT: f64 = 1e6;
+
+/// The minimiser of (w/2)‖x‖² − Σ_i log(c_i − a_iᵀx) over the linear rows alone (c_i > 0, so
+/// Δq = 0 is strictly inside), by damped Newton from 0: a point near Δq = 0 whose slack to
+/// every row it sat on is ~1/√w. Costs no risk evaluations (rows × n² per iteration).
+fn precentre(rows: &[(DVector<f64>, f64)], n: usize) -> DVector<f64> {
+    let w = PRECENTRE_WEIGHT;
+    let mut x = DVector::zeros(n);
+    let psi = |x: &DVector<f64>| -> Option<f64> {
+        let mut v = 0.5 * w * x.norm_squared();
+        for (a, c) in rows {
+            let u = c - a.dot(x);
+            if u <= 0.0 {
+                return None;
+            }
+            v -= u.ln();
+        }
+        Some(v)
+    };
+    for _ in 0..100 {
+        let mut grad = &x * w;
+        let mut hess = DMatrix::from_diagonal_element(n, n, w);
+        for (a, c) in rows {
+            let u = c - a.dot(&x);
+            grad += a / u;
+            hess += a * a.transpose() / (u * u);
+        }
+        let Some(chol) = hess.cholesky() else { break };
+        let step = -chol.solve(&grad);
+        let decrement = -grad.dot(&step);
+        if decrement < 1e-8 {
+            break;
+        }
+        let Some(v0) = psi(&x) else { break };
+        let mut a = 1.0;
+        let mut moved = false;
+        for _ in 0..60 {
+            let cand = &x + &step * a;
+            if matches!(psi(&cand), Some(v) if v <= v0 - 0.25 * a * decrement) {
+                x = cand;
+                moved = true;
+                break;
+            }
+            a *= 0.5;
+        }
+        if !moved {
+            break;
+        }
+    }
+    x
 }
 
 /// Solves one CCIK step (see the module docs).
@@ -541,15 +712,12 @@ fn solve_reduced(
             return Reduced::Solved { x, min_risk: None, t };
         }
     }
-    // Start at Δq = 0, nudged off box faces it sits on (a waypoint on a joint limit leaves a
-    // 1e-9 sliver; from there the barrier's Newton steps only double the distance each time).
-    let mut x: DVector<f64> = DVector::zeros(n);
-    for k in 0..n {
-        let d = (1e-3f64).min(0.25 * (prob.upper[k] - prob.lower[k]));
-        x[k] = x[k].max(prob.lower[k] + d).min(prob.upper[k] - d);
-    }
+    // Start near Δq = 0, pushed off the rows it sits on or near ([`precentre`]: a waypoint on
+    // a joint limit, or a shape at its clearance margin, leaves a 1e-9 sliver, and from there
+    // the barrier's Newton steps, each evaluating every pair, only double the distance).
+    let mut x = precentre(rows, n);
     let (s_nudged, s_zero) = (kept.value(prob.bound, &x), kept.value(prob.bound, &DVector::zeros(n)));
-    if rows.iter().any(|(a, c)| a.dot(&x) >= *c) || (s_nudged > s_zero && s_nudged >= 0.5 * budget) {
+    if rows.iter().any(|(a, c)| a.dot(&x) >= *c) || (s_zero < 0.5 * budget && s_nudged >= 0.5 * budget) {
         x = DVector::zeros(n);
     }
     let s0 = kept.value(prob.bound, &x);
@@ -559,7 +727,7 @@ fn solve_reduced(
         let b1 = Barrier { prob, kept, rows: rows.to_vec(), phase1: true, budget };
         let mut t = 1.0 / budget.max(1e-12);
         loop {
-            b1.centre(t, &mut x, settings.max_newton, iters, Some(0.5 * budget));
+            b1.centre(t, &mut x, settings, iters, Some(0.5 * budget));
             let s = kept.value(prob.bound, &x);
             if s < 0.5 * budget || (m - 1.0) / t < 1e-3 * budget.max(1e-15) {
                 break;
@@ -584,4 +752,34 @@ fn solve_reduced(
     };
     let t = b2.phase2(settings, m, &mut x, t0, iters);
     Reduced::Solved { x, min_risk, t }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn precentre_moves_off_tight_rows_and_stays_near_the_origin() {
+        let n = 8;
+        let unit = |i: usize, s: f64| {
+            let mut a = DVector::zeros(n);
+            a[i] = s;
+            a
+        };
+        let general = DVector::from_iterator(n, (0..n).map(|i| 0.3 - 0.1 * i as f64));
+        // Two rows the origin sits on (slack 1e-9), one far away.
+        let rows = vec![(unit(0, 1.0), 1e-9), (general.clone(), 1e-9), (unit(3, -1.0), 0.15)];
+        let x = precentre(&rows, n);
+        for (a, c) in &rows[..2] {
+            let slack = c - a.dot(&x);
+            // The minimiser of (w/2)‖x‖² − Σ log(slack) puts a tight row ~1/√w = 1 mm away.
+            assert!(slack > 3e-4 && slack < 3e-3, "slack {slack}");
+        }
+        assert!(x.norm() < 5e-3, "moved {}", x.norm());
+        // The far row pushes by ~1/(0.15·w): x₃ is essentially untouched.
+        assert!(x[3].abs() < 1e-4, "x3 = {}", x[3]);
+        // Only far rows: the origin itself.
+        let x = precentre(&[(unit(2, 1.0), 0.2)], n);
+        assert!(x.norm() < 1e-5, "{}", x.norm());
+    }
 }

@@ -13,23 +13,25 @@
 //!   pair is dropped when x_cull = (d_geo − r − reach_k − ε_model)/σ_cull ≥ `cull_sigmas`, where
 //!   reach_k is how far link k is assumed to move in one step: the trust box's first-order
 //!   bound (from the joint axes and the link's bounding sphere), capped at `step_reach_m`
-//!   (10 cm; uncapped, the gripper's is 0.7 m and every sphere of a tabletop scene is kept);
+//!   (5 cm; uncapped, the gripper's is 0.7 m and every sphere of a tabletop scene is kept);
 //!   ε_model = 5 cm bounds the network's distance error and σ_cull = 3 cm its σ. (2) The
 //!   network's own μ and σ (a forward pass without Jacobians, ~8× cheaper): a remaining pair is
 //!   dropped when x = (μ − r − reach_k)/σ ≥ `cull_sigmas`. Either way the dropped pairs add
-//!   Σ G(x) ≥ their tails at the waypoint to its risk, so the bound stays honest; the reach
+//!   Σ G(x) ≥ their tails at the waypoint to its risk (G(cull_sigmas + 4) ≥ G(x) for the far
+//!   ones, so most of a scene's pairs cost no tail evaluation), so the bound stays honest; the reach
 //!   only decides which pairs the step sees (a step that brings a dropped pair close pays for
 //!   it at the new waypoint's fresh evaluation, and is retried if that breaks the budget).
 //!   (3) Jacobians ∂μ/∂q (the expensive part of the network) are computed only for the kept
 //!   pairs whose tail at the current waypoint is ≥ `jacobian_tail` (1e-15: within ~16 cm at
-//!   σ = 2 cm), through [`DistanceModel::eval_pair_jacobians`] (the network: one
-//!   reverse-mode pass per pair instead of 8 forward-mode tangents per sphere for all 11
-//!   links); the other kept pairs enter the step as constants, and the new waypoint's fresh
+//!   σ = 2 cm), in the same model call as stage 2
+//!   ([`DistanceModel::eval_points_select_pairs`]; the network keeps its forward pass and
+//!   runs one reverse-mode pass per pair instead of 8 forward-mode tangents per sphere for
+//!   all 11 links); the other kept pairs enter the step as constants, and the new waypoint's fresh
 //!   evaluation counts them exactly. On problem 0 the sphere-level form cut the model time per
 //!   plan 4× (0.48 → 0.11 s exact geometry, 0.64 → 0.22 s network); the pair-level reverse
 //!   mode then 0.28 → 0.17 s (network, stage 10; `docs/RESULTS.md` point 5). (4) Chain events
 //!   get unit normals ∇ₓμ by forward differences (+5 mm) on the spheres with a pair whose tail
-//!   is ≥ 1e-9; the others are counted in full.
+//!   is ≥ 1e-7; the others are counted in full.
 //! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
 //!   waypoint's bound is, with Boole accounting, the larger of the linearised bound from its
 //!   step and the Boole sum of the fresh evaluation; with chain accounting, what the fresh
@@ -416,6 +418,12 @@ impl Planner<'_> {
                 (poses.world_from_link(l) * c, rho)
             })
             .collect();
+        // A culled pair adds its tail G(x) (x ≥ `cull_sigmas`); beyond cull_sigmas + 4 it adds
+        // the constant G(cull_sigmas + 4) ≥ G(x) instead (≤ 1e-23 at the default 6: no tail to
+        // evaluate for most of a scene's spheres).
+        let far_x = self.s.cull_sigmas + 4.0;
+        let far_tail = bound.value(far_x);
+        let culled_tail = |x: f64| if x >= far_x { far_tail } else { bound.value(x) };
         // Stage 1, spheres in parallel (a fixed order of summation: per-sphere sums, then in
         // sphere order).
         let screened: Vec<(f64, Vec<bool>)> = self
@@ -429,13 +437,13 @@ impl Planner<'_> {
                     let lower = (p - hulls[j].0).norm() - hulls[j].1;
                     let x_lower = (lower - r - reach[j] - 0.05) / 0.03;
                     if x_lower >= self.s.cull_sigmas + 4.0 {
-                        mass += bound.value(x_lower);
+                        mass += far_tail;
                         continue;
                     }
                     let d = self.robot.signed_distance(poses, l, &p);
                     let x = (d - r - reach[j] - 0.05) / 0.03;
                     if x >= self.s.cull_sigmas {
-                        mass += bound.value(x);
+                        mass += culled_tail(x);
                     } else {
                         mask[j] = true;
                     }
@@ -452,60 +460,57 @@ impl Planner<'_> {
             }
         }
         let t0 = Instant::now();
-        // Stage 2: screen with the network's μ and σ (no Jacobians).
+        // Stage 2: screen with the network's μ and σ; then gradients (∂μ/∂q for the step, ∂μ/∂x
+        // for the chain bound's normals) only for the kept pairs whose tail at the current
+        // waypoint is ≥ `jacobian_tail`, in the same model call (the network keeps its forward
+        // pass); the other kept pairs enter the step as constants (their fresh value at the
+        // next waypoint counts in full).
         let mut e2 = DistanceEval::default();
-        if !keep.is_empty() {
-            let pts: Vec<[f64; 3]> = keep.iter().map(|(si, _)| self.spheres[*si].0).collect();
-            self.model.eval_points_no_jacobian(q, &pts, &mut e2).expect("model evaluation on validated inputs");
-        }
+        let mut g = PairGradients::default();
         // (sphere, mask, stage-2 row)
         let mut kept: Vec<(usize, Vec<bool>, usize)> = Vec::with_capacity(keep.len());
-        // Gradients (∂μ/∂q for the step, ∂μ/∂x for the chain bound's normals) only for the kept
-        // pairs whose tail at the current waypoint is ≥ `jacobian_tail`; the other kept pairs
-        // enter the step as constants (their fresh value at the next waypoint counts in full).
-        let mut jac_pts: Vec<[f64; 3]> = Vec::new();
-        let mut grad_pairs: Vec<(usize, usize)> = Vec::new();
         let mut grad_of: Vec<Option<usize>> = Vec::new();
-        for (row, (si, mut mask)) in keep.into_iter().enumerate() {
-            let r = self.spheres[si].1;
-            for (j, m) in mask.iter_mut().enumerate() {
-                if *m {
-                    let sd = e2.std(row, j).max(1e-6);
-                    let margin = e2.mean(row, j) - r - self.s.model_margin_m;
-                    let x = (margin - reach[j]) / sd;
-                    if x >= self.s.cull_sigmas {
-                        culled_mass += bound.value(x);
-                        *m = false;
+        if !keep.is_empty() {
+            let pts: Vec<[f64; 3]> = keep.iter().map(|(si, _)| self.spheres[*si].0).collect();
+            let (s, spheres) = (self.s, self.spheres);
+            let mut select = |e2: &DistanceEval| -> Vec<(usize, usize)> {
+                let mut grad_pairs: Vec<(usize, usize)> = Vec::new();
+                for (row, (si, mask)) in keep.iter().enumerate() {
+                    let mut mask = mask.clone();
+                    let r = spheres[*si].1;
+                    for (j, m) in mask.iter_mut().enumerate() {
+                        if *m {
+                            let sd = e2.std(row, j).max(1e-6);
+                            let margin = e2.mean(row, j) - r - s.model_margin_m;
+                            let x = (margin - reach[j]) / sd;
+                            if x >= s.cull_sigmas {
+                                culled_mass += culled_tail(x);
+                                *m = false;
+                            }
+                        }
                     }
-                }
-            }
-            if !mask.iter().any(|&m| m) {
-                continue;
-            }
-            let jac_row = jac_pts.len();
-            let pair_tail =
-                |j: usize| bound.value((e2.mean(row, j) - r - self.s.model_margin_m) / e2.std(row, j).max(1e-6));
-            let near_sphere = mask.iter().enumerate().any(|(j, &m)| m && pair_tail(j) >= self.s.jacobian_tail);
-            for (j, &m) in mask.iter().enumerate() {
-                if m {
-                    if near_sphere && pair_tail(j) >= self.s.jacobian_tail {
-                        grad_of.push(Some(grad_pairs.len()));
-                        grad_pairs.push((jac_row, j));
-                    } else {
-                        grad_of.push(None);
+                    if !mask.iter().any(|&m| m) {
+                        continue;
                     }
+                    let pair_tail =
+                        |j: usize| bound.value((e2.mean(row, j) - r - s.model_margin_m) / e2.std(row, j).max(1e-6));
+                    let near_sphere = mask.iter().enumerate().any(|(j, &m)| m && pair_tail(j) >= s.jacobian_tail);
+                    for (j, &m) in mask.iter().enumerate() {
+                        if m {
+                            if near_sphere && pair_tail(j) >= s.jacobian_tail {
+                                grad_of.push(Some(grad_pairs.len()));
+                                grad_pairs.push((row, j));
+                            } else {
+                                grad_of.push(None);
+                            }
+                        }
+                    }
+                    kept.push((*si, mask, row));
                 }
-            }
-            if near_sphere {
-                jac_pts.push(self.spheres[si].0);
-            }
-            kept.push((si, mask, row));
-        }
-        let mut e = DistanceEval::default();
-        let mut g = PairGradients::default();
-        if !jac_pts.is_empty() {
+                grad_pairs
+            };
             self.model
-                .eval_pair_jacobians(q, &jac_pts, &grad_pairs, &mut e, &mut g)
+                .eval_points_select_pairs(q, &pts, &mut select, &mut e2, &mut g)
                 .expect("model evaluation on validated inputs");
         }
         self.model_time += t0.elapsed().as_secs_f64();
@@ -711,13 +716,19 @@ pub const GOAL_STEP_RAD: f64 = 0.15;
 /// the budget's edge, not a trend (`docs/RESULTS.md` point 5).
 const NORMAL_STEP_M: f64 = 0.005;
 
-/// Default [`SafePlanSettings::step_reach_m`] (m): a step that follows the candidate's
-/// 0.15 rad spacing moves the hand by ~5–10 cm.
-pub const STEP_REACH_M: f64 = 0.1;
+/// Default [`SafePlanSettings::step_reach_m`] (m). A step that follows the candidate's
+/// 0.15 rad spacing moves the hand by ~5–10 cm; pairs the cap leaves out are still counted at
+/// the new waypoint (and a step is retried where they break the budget). 10 cm until
+/// 2026-12-18 (morning): 5 cm gave 41–42 of the paper set's 50 against 41, every path within
+/// its bound, with a quarter fewer network points per plan (`docs/RESULTS.md` point 5).
+pub const STEP_REACH_M: f64 = 0.05;
 
 /// Chain events get normals (and so parents) only on spheres with a pair whose tail is at least
-/// this; the others are counted in full, at most this much per pair and waypoint.
-const NORMAL_TAIL: f64 = 1e-9;
+/// this; the others are counted in full, at most this much per pair and waypoint. 1e-9 until
+/// 2026-12-18: on paper problem 21, 1249 of the 3325 spheres that got normals had no pair
+/// above 1e-7 (their pairs now add ≤ 1e-7 each in full: ~2e-7 per waypoint); a third fewer
+/// normal points.
+const NORMAL_TAIL: f64 = 1e-7;
 
 /// A deterministic row's margin never exceeds the goal configuration's clearance minus this (m).
 const GOAL_CLEARANCE_SLACK_M: f64 = 1e-3;

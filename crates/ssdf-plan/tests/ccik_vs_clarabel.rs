@@ -75,7 +75,14 @@ fn clarabel(prob: &CcikProblem) -> (SolverStatus, Vec<f64>, f64) {
         A.push(r);
         bvec.push(-prob.lower[i]);
     }
-    let mut cones: Vec<SupportedConeT<f64>> = vec![SupportedConeT::NonnegativeConeT(1 + 2 * n)];
+    // The extra linear rows aᵀΔq ≤ c (c ≥ 1e-9, as the solver relaxes them).
+    for (a, c) in &prob.rows {
+        let mut r = vec![0.0; nv];
+        r[..n].copy_from_slice(a);
+        A.push(r);
+        bvec.push(c.max(1e-9));
+    }
+    let mut cones: Vec<SupportedConeT<f64>> = vec![SupportedConeT::NonnegativeConeT(1 + 2 * n + prob.rows.len())];
     for (k, p) in prob.pairs.iter().enumerate() {
         // s1 = −x_p = −(margin + gᵀΔq)/σ: b = −margin/σ, A = g/σ.
         let mut r1 = vec![0.0; nv];
@@ -209,4 +216,56 @@ fn working_set_matches_clarabel_on_the_full_problem() {
     assert_eq!(compared, 12);
     assert!(subset_used >= 6, "the working set excluded pairs in only {subset_used} of 12 trials");
     assert!(rounds_used >= 1, "no trial needed a second round: the test does not exercise it");
+}
+
+/// Linear rows, some of them tight at Δq = 0 (slack 1e-9: a shape at its clearance margin,
+/// which the solver's start moves off before the barrier iterations), the exact tail's shape
+/// of risk, and both phase-2 variants (with and without the central-path predictor): every
+/// optimum must be Clarabel's on the same instance (with the exponential bound, which Clarabel
+/// can represent).
+#[test]
+fn tight_rows_and_predictor_match_clarabel() {
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let mut compared = 0;
+    let mut active_rows = 0;
+    for trial in 0..24 {
+        let mut prob = instance(&mut rng, 4 + trial % 8, 0.1);
+        for r in 0..(2 + trial % 4) {
+            let a: Vec<f64> = (0..8).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let c = if r == 0 { 1e-9 } else { rng.gen_range(0.0..0.05) };
+            prob.rows.push((a, c));
+        }
+        let (status, dq, obj) = clarabel(&prob);
+        for predictor in [true, false] {
+            let settings = CcikSettings { screen_fraction: 0.0, predictor, ..Default::default() };
+            let ours = solve_ccik(&prob, &settings);
+            match ours.status {
+                CcikStatus::Solved => {
+                    assert!(
+                        matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved),
+                        "trial {trial}: clarabel {status:?}"
+                    );
+                    let diff = ours.dq.iter().zip(&dq).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                    assert!(diff < 1e-5, "trial {trial} (predictor {predictor}): Δq differs by {diff}");
+                    assert!(
+                        (ours.objective - obj).abs() < 1e-7 * (1.0 + obj.abs()),
+                        "trial {trial} (predictor {predictor}): {} vs {obj}",
+                        ours.objective
+                    );
+                    for (a, c) in &prob.rows {
+                        let v: f64 = a.iter().zip(&ours.dq).map(|(x, y)| x * y).sum();
+                        assert!(v < c.max(1e-9), "trial {trial}: row violated ({v} vs {c})");
+                        active_rows += usize::from(c.max(1e-9) - v < 1e-4);
+                    }
+                    compared += 1;
+                }
+                CcikStatus::Infeasible => assert!(
+                    matches!(status, SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible),
+                    "trial {trial}: {status:?}"
+                ),
+            }
+        }
+    }
+    assert!(compared >= 30, "only {compared} solved instances compared");
+    assert!(active_rows >= 5, "only {active_rows} rows active at the optimum: the test does not exercise them");
 }
