@@ -217,9 +217,19 @@ pub struct Row {
     /// `ssdf_plan::SafePlanFailure`); empty otherwise.
     #[serde(default)]
     pub failure: String,
-    /// Proposed: candidates tried; 0 for the baselines. (Last CSV column.)
+    /// Proposed: candidates tried; 0 for the baselines.
     #[serde(default)]
     pub attempts: usize,
+    /// Waypoints of the returned path (proposed: Alg. 1's, start and goal included; the
+    /// baselines: the simplified RRT-Connect path's vertices); 0 without a path.
+    #[serde(default)]
+    pub waypoints: usize,
+    /// Proposed: CCIK steps (Prob. 2) solved by the kept run of Alg. 1; 0 for the baselines.
+    #[serde(default)]
+    pub ccik_steps: usize,
+    /// Proposed: median time of those steps (s); NaN for the baselines. (Last CSV column.)
+    #[serde(default = "nan")]
+    pub ccik_step_median_s: f64,
 }
 
 fn nan() -> f64 {
@@ -303,6 +313,9 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             goal_risk: f64::NAN,
             failure: String::new(),
             attempts: 0,
+            waypoints: if ok { out.path.len() } else { 0 },
+            ccik_steps: 0,
+            ccik_step_median_s: f64::NAN,
         });
     }
     if let (true, Some(model)) = (s.proposed, model) {
@@ -329,6 +342,9 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             goal_risk: mc_risk(robot, &p.noise_free, &spheres, sigma, std::slice::from_ref(&p.goal), &mc).risk,
             failure: String::new(),
             attempts: 0,
+            waypoints: 0,
+            ccik_steps: 0,
+            ccik_step_median_s: f64::NAN,
         };
         if let Some(tip) = robot.tip_link() {
             let mut poses = robot.new_poses();
@@ -387,6 +403,9 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.seed = multi.seed;
             row.failure = out.failure.as_ref().map(snake).unwrap_or_default();
             row.attempts = multi.attempts;
+            row.waypoints = out.path.len();
+            row.ccik_steps = out.steps;
+            row.ccik_step_median_s = percentile(&out.ccik_step_times_s, 0.5);
             row.time_safe_s = multi.safe_time_s;
             row.time_total_s = row.time_candidate_s + multi.safe_time_s;
             if out.path.len() >= 2 {
@@ -426,11 +445,11 @@ pub const PAPER_TABLE: [(&str, &str); 5] = [
 /// the proposed planner's Δ (for the summary's goal-risk line).
 pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -> Result<(), BenchError> {
     let werr = |p: &Path, e: String| BenchError::Write { path: p.display().to_string(), message: e };
-    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk,failure,attempts\n");
+    let mut csv = String::from("problem,method,status,success,ee_displacement_m,path_length_rad,mc_risk,mc_ci_lo,mc_ci_hi,risk_bound,initial_risk,time_candidate_s,time_safe_s,time_total_s,seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk,failure,attempts,waypoints,ccik_steps,ccik_step_median_s\n");
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6},{},{:.6},{:.6},{},{}",
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6},{:.6},{},{:.6},{:.6},{},{},{},{},{:.6}",
             r.problem,
             r.method,
             r.status,
@@ -452,7 +471,10 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -
             r.candidate_inflation,
             r.goal_risk,
             r.failure,
-            r.attempts
+            r.attempts,
+            r.waypoints,
+            r.ccik_steps,
+            r.ccik_step_median_s
         );
     }
     let p = dir.join("raw.csv");
@@ -513,6 +535,28 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -
             percentile(&safe, 0.5),
             percentile(&safe, 0.95)
         );
+        let run_medians: Vec<f64> = prop.iter().map(|r| r.ccik_step_median_s).filter(|v| v.is_finite()).collect();
+        if !run_medians.is_empty() {
+            let steps: Vec<f64> = prop.iter().filter(|r| r.ccik_steps > 0).map(|r| r.ccik_steps as f64).collect();
+            let wp = |solved_only: bool| -> Vec<f64> {
+                prop.iter()
+                    .filter(|r| r.waypoints > 0 && (r.success || !solved_only))
+                    .map(|r| r.waypoints as f64)
+                    .collect()
+            };
+            let _ = writeln!(
+                md,
+                "CCIK steps (Prob. 2) of the kept runs: {} in all, median {} per run; step time median {:.2} ms (the median of the {} runs' own medians; from {:.2} to {:.2} ms). Waypoints per returned path: median {} (solved: {}).",
+                steps.iter().sum::<f64>(),
+                percentile(&steps, 0.5),
+                1e3 * percentile(&run_medians, 0.5),
+                run_medians.len(),
+                1e3 * percentile(&run_medians, 0.0),
+                1e3 * percentile(&run_medians, 1.0),
+                percentile(&wp(false), 0.5),
+                percentile(&wp(true), 0.5)
+            );
+        }
         let within = prop.iter().filter(|r| r.success && r.mc_ci_lo <= r.risk_bound).count();
         let solved = prop.iter().filter(|r| r.success).count();
         let _ = writeln!(md, "MC risk ≤ bound (within the 95 % interval) on {within} of {solved} solved problems.");

@@ -25,6 +25,9 @@ fn row(problem: &str, method: &str, success: bool, risk: f64, bound: f64, goal_e
         goal_risk: f64::NAN,
         failure: String::new(),
         attempts: 0,
+        waypoints: if success { 5 } else { 0 },
+        ccik_steps: 0,
+        ccik_step_median_s: f64::NAN,
     }
 }
 
@@ -56,6 +59,13 @@ fn summary_and_csv_hold_the_rows_statistics() {
     rows[5].failure = "step_infeasible".into();
     rows[6].attempts = 6;
     rows[6].failure = "budget_spent".into();
+    // Kept runs: 30, 12, 20 CCIK steps with medians 2, 1, 4 ms → 62 in all, median 20 per run,
+    // median of medians 2 ms (1 to 4); waypoints 31, 9 (partial), 14 → median 14, solved: 31.
+    for (r, (steps, med, wp)) in rows[4..].iter_mut().zip([(30, 2e-3, 31), (12, 1e-3, 9), (20, 4e-3, 14)]) {
+        r.ccik_steps = steps;
+        r.ccik_step_median_s = med;
+        r.waypoints = wp;
+    }
     write_outputs(&dir, &rows, "test header", 0.1).unwrap();
     let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     // Solved inflated_0 risks 0.2, 0.4, 0.9: mean 0.5, population sd √(0.26/3) = 0.294.
@@ -73,6 +83,10 @@ fn summary_and_csv_hold_the_rows_statistics() {
         md.contains("(all 3 runs, solved or not; nearest-rank percentiles): total median 1.00 s, p95 3.00 s, max 3.00 s; Alg. 1 alone median 0.40 s, p95 2.00 s."),
         "{md}"
     );
+    assert!(
+        md.contains("CCIK steps (Prob. 2) of the kept runs: 62 in all, median 20 per run; step time median 2.00 ms (the median of the 3 runs' own medians; from 1.00 to 4.00 ms). Waypoints per returned path: median 14 (solved: 31)."),
+        "{md}"
+    );
     // Reversed: a (solved) and c.
     assert!(md.contains("planned from the goal back: 2 of 3 (solved among them: 1)."), "{md}");
     let csv = std::fs::read_to_string(dir.join("raw.csv")).unwrap();
@@ -81,18 +95,18 @@ fn summary_and_csv_hold_the_rows_statistics() {
     assert!(
         lines[0].starts_with("problem,method,status,success,")
             && lines[0]
-                .ends_with(",seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk,failure,attempts")
+                .ends_with(",seed,goal_error_m,approach_m,reversed,candidate_inflation,goal_risk,failure,attempts,waypoints,ccik_steps,ccik_step_median_s")
     );
     let c = lines.iter().find(|l| l.starts_with("c,proposed,")).expect("row c/proposed");
     assert!(
         c.starts_with("c,proposed,infeasible,false,")
-            && c.ends_with(",7,0.100000,NaN,true,0.000000,NaN,budget_spent,6"),
+            && c.ends_with(",7,0.100000,NaN,true,0.000000,NaN,budget_spent,6,14,20,0.004000"),
         "{c}"
     );
     let b = lines.iter().find(|l| l.starts_with("b,proposed,")).expect("row b/proposed");
-    assert!(b.ends_with(",0.200000,false,0.000000,0.200000,step_infeasible,6"), "{b}");
+    assert!(b.ends_with(",0.200000,false,0.000000,0.200000,step_infeasible,6,9,12,0.001000"), "{b}");
     let a = lines.iter().find(|l| l.starts_with("a,proposed,")).expect("row a/proposed");
-    assert!(a.ends_with(",true,0.400000,0.050000,,1"), "{a}");
+    assert!(a.ends_with(",true,0.400000,0.050000,,1,31,30,0.002000"), "{a}");
     assert!(md.contains("within the budget Δ = 0.1: 1 of 2 (a path ending at the goal configuration cannot solve the others within Δ; one reaching the goal pose in another arm configuration may); median goal risk 0.0500."), "{md}");
     assert!(md.contains("Candidate sphere inflation used: 0.4 on 1, 0 on 2 "), "{md}");
     for f in ["risk_cdf.png", "calibration.png"] {

@@ -29,4 +29,8 @@ fn proposed_alone_plans_its_own_candidate() {
     assert!(r.approach_m > 0.1, "the candidate ends with the straight approach: {r:?}");
     assert!(r.initial_risk.is_finite(), "the candidate's own risk is estimated: {r:?}");
     assert!(r.mc_ci_lo <= r.risk_bound && r.risk_bound <= s.risk_budget + 1e-12, "{r:?}");
+    // Every waypoint after the first is one solved CCIK step (rejected steps are solved too,
+    // and a reversed run's final step onto the start needs none).
+    assert!(r.waypoints >= 2 && r.ccik_steps + 2 >= r.waypoints, "{r:?}");
+    assert!(r.ccik_step_median_s > 0.0 && r.ccik_step_median_s < 1.0, "{r:?}");
 }
