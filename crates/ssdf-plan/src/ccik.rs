@@ -34,9 +34,9 @@
 //!   extrapolated in 1/t), where that lowers the next barrier objective: the later centrings
 //!   then need 1–3 Newton steps instead of 5–8.
 //! * Measured on paper problems 0, 21 and 43 (network, whole plans): the three together cut
-//!   the pair evaluations of the CCIK by 25–65 % with the same paths (Δq to 1e-5 rad), and the
-//!   n = 8 Hessian runs on fixed-size arrays (the same sums, bit for bit): CCIK time per plan
-//!   0.25 → 0.14 s on problem 21 (`docs/RESULTS.md` point 5).
+//!   the CCIK's Newton steps per plan by ~45 % (5527 → 3096 on problem 21) with the same paths
+//!   (Δq to 1e-5 rad); with the n = 8 Hessian on fixed-size arrays (the same sums, bit for
+//!   bit), CCIK time per plan 0.25 → 0.13 s on problem 21 (`docs/RESULTS.md` point 5).
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
