@@ -10,7 +10,7 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use ssdf_plan::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikStatus, RiskBound, RiskPair};
+use ssdf_plan::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskBound, RiskPair};
 
 fn instance(rng: &mut ChaCha8Rng, n_pairs: usize, budget: f64) -> CcikProblem {
     let n = 8;
@@ -114,6 +114,15 @@ fn clarabel(prob: &CcikProblem) -> (SolverStatus, Vec<f64>, f64) {
     (solver.solution.status, x[..n].to_vec(), solver.solution.obj_val)
 }
 
+/// A step our solver reports solved against Clarabel's answer on the same instance: Clarabel
+/// solved it too, with the same Δq (to 1e-5) and objective (to 1e-7, relative).
+fn assert_same_optimum(label: &str, ours: &CcikSolution, status: SolverStatus, dq: &[f64], obj: f64) {
+    assert!(matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved), "{label}: clarabel {status:?}");
+    let diff = ours.dq.iter().zip(dq).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(diff < 1e-5, "{label}: Δq differs by {diff}");
+    assert!((ours.objective - obj).abs() < 1e-7 * (1.0 + obj.abs()), "{label}: {} vs {obj}", ours.objective);
+}
+
 #[test]
 fn reduced_solver_matches_clarabel() {
     let mut rng = ChaCha8Rng::seed_from_u64(42);
@@ -125,17 +134,7 @@ fn reduced_solver_matches_clarabel() {
         let (status, dq, obj) = clarabel(&prob);
         match ours.status {
             CcikStatus::Solved => {
-                assert!(
-                    matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved),
-                    "trial {trial}: clarabel {status:?}"
-                );
-                let diff = ours.dq.iter().zip(&dq).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-                assert!(diff < 1e-5, "trial {trial}: Δq differs by {diff}");
-                assert!(
-                    (ours.objective - obj).abs() < 1e-7 * (1.0 + obj.abs()),
-                    "trial {trial}: {} vs {obj}",
-                    ours.objective
-                );
+                assert_same_optimum(&format!("trial {trial}"), &ours, status, &dq, obj);
                 // The reported risk is the Boole sum at the returned step, within the budget.
                 let sum = boole_sum(&prob.pairs, prob.bound, &ours.dq);
                 assert!((ours.risk - sum).abs() < 1e-12 && ours.risk <= prob.budget, "trial {trial}");
@@ -203,10 +202,7 @@ fn working_set_matches_clarabel_on_the_full_problem() {
         let ours = solve_ccik(&prob, &settings);
         assert_eq!(ours.status, CcikStatus::Solved, "trial {trial}");
         let (status, dq, obj) = clarabel(&prob);
-        assert!(matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved), "trial {trial}: {status:?}");
-        let diff = ours.dq.iter().zip(&dq).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(diff < 1e-5, "trial {trial}: Δq differs by {diff}");
-        assert!((ours.objective - obj).abs() < 1e-7 * (1.0 + obj.abs()), "trial {trial}: {} vs {obj}", ours.objective);
+        assert_same_optimum(&format!("trial {trial}"), &ours, status, &dq, obj);
         let sum = boole_sum(&prob.pairs, prob.bound, &ours.dq);
         assert!((ours.risk - sum).abs() < 1e-12 && ours.risk <= prob.budget, "trial {trial}");
         compared += 1;
@@ -241,17 +237,7 @@ fn tight_rows_and_predictor_match_clarabel() {
             let ours = solve_ccik(&prob, &settings);
             match ours.status {
                 CcikStatus::Solved => {
-                    assert!(
-                        matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved),
-                        "trial {trial}: clarabel {status:?}"
-                    );
-                    let diff = ours.dq.iter().zip(&dq).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-                    assert!(diff < 1e-5, "trial {trial} (predictor {predictor}): Δq differs by {diff}");
-                    assert!(
-                        (ours.objective - obj).abs() < 1e-7 * (1.0 + obj.abs()),
-                        "trial {trial} (predictor {predictor}): {} vs {obj}",
-                        ours.objective
-                    );
+                    assert_same_optimum(&format!("trial {trial} (predictor {predictor})"), &ours, status, &dq, obj);
                     for (a, c) in &prob.rows {
                         let v: f64 = a.iter().zip(&ours.dq).map(|(x, y)| x * y).sum();
                         assert!(v < c.max(1e-9), "trial {trial}: row violated ({v} vs {c})");
