@@ -16,8 +16,8 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use ssdf_model::DistanceModel;
 use ssdf_plan::{
-    path_length, plan_safe_candidates, rrt_connect, CandidateOptions, PlanDirection, RiskAccounting, RrtSettings,
-    RrtStatus, SafePlanProblem, SafePlanSettings, SafePlanStatus,
+    path_length, plan_safe_candidates, rrt_connect, CandidateOptions, ChainNormals, PlanDirection, RiskAccounting,
+    RrtSettings, RrtStatus, SafePlanProblem, SafePlanSettings, SafePlanStatus,
 };
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
@@ -96,6 +96,10 @@ pub struct BenchSettings {
     /// See [`Self::spacing_rad`].
     #[serde(default)]
     pub candidate_weight: Option<f64>,
+    /// Where the chain bound's normals come from (`None` = `SafePlanSettings`' default, the
+    /// robot's exact geometry; `ssdf plan --chain-normals`).
+    #[serde(default)]
+    pub chain_normals: Option<ChainNormals>,
 }
 
 fn forward() -> PlanDirection {
@@ -133,6 +137,7 @@ impl Default for BenchSettings {
             trust_region: None,
             risk_weight: None,
             candidate_weight: None,
+            chain_normals: None,
         }
     }
 }
@@ -150,6 +155,7 @@ impl BenchSettings {
             trust_region: self.trust_region.unwrap_or(d.trust_region),
             risk_weight: self.risk_weight.unwrap_or(d.risk_weight),
             candidate_weight: self.candidate_weight.unwrap_or(d.candidate_weight),
+            chain_normals: self.chain_normals.unwrap_or(d.chain_normals),
             ..d
         }
     }

@@ -148,6 +148,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         trust_region: a.overrides.trust_region,
         risk_weight: a.overrides.risk_weight,
         candidate_weight: a.overrides.candidate_weight,
+        chain_normals: a.overrides.chain_normals.map(crate::plan_cmd::NormalsArg::setting),
     };
     settings
         .planner_settings()
@@ -234,6 +235,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     ]
     .iter()
     .filter_map(|(name, v, unit)| v.map(|v| format!("{name} {v} {unit}").trim_end().to_string()))
+    .chain(settings.chain_normals.map(|n| format!("chain normals from the {}", crate::plan_cmd::snake(&n))))
     .collect();
     let header = if overrides.is_empty() {
         header

@@ -11,8 +11,8 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_plan::{
-    path_length, plan_safe_candidates, rrt_connect, ApproachSettings, CandidateOptions, OracleDistance, RiskAccounting,
-    RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus,
+    path_length, plan_safe_candidates, rrt_connect, ApproachSettings, CandidateOptions, ChainNormals, OracleDistance,
+    RiskAccounting, RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus,
 };
 use ssdf_scene::CollisionWorld;
 
@@ -204,6 +204,32 @@ pub struct PlannerOverrides {
     /// (default 30; 0 = the paper's tip-pose tracking only).
     #[arg(long)]
     pub candidate_weight: Option<f64>,
+    /// Where the chain bound's unit normals come from (the correlation of two events of one
+    /// sphere; the events' probabilities always come from the model): `geometry` = the robot's
+    /// exact link geometry (default; measured on the paper set with the shipped network: 43
+    /// of 50 solved, none above its bound), `model` = the model's μ (the form until
+    /// 2026-12-18: 41 of 50, none above). The same with `--model oracle`.
+    #[arg(long, value_enum)]
+    pub chain_normals: Option<NormalsArg>,
+}
+
+/// `--chain-normals` values.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum NormalsArg {
+    /// Forward differences (+5 mm) of the robot's exact link geometry.
+    Geometry,
+    /// Forward differences (+5 mm) of the distance model's μ.
+    Model,
+}
+
+impl NormalsArg {
+    /// The planner's setting.
+    pub fn setting(self) -> ChainNormals {
+        match self {
+            NormalsArg::Geometry => ChainNormals::Geometry,
+            NormalsArg::Model => ChainNormals::Model,
+        }
+    }
 }
 
 /// The path file (a stable contract; fields may be added).
@@ -253,6 +279,10 @@ pub struct PathFile {
     /// Proposed: what settled the risk bound: `model` (the distance model itself, the paper)
     /// or `exact_geometry` (`--certify exact`).
     pub risk_certified_by: Option<String>,
+    /// Proposed: where the chain bound's normals came from (`geometry`: the robot's exact
+    /// link geometry, the default; `model`: the distance model's μ; `--chain-normals`).
+    #[serde(default)]
+    pub chain_normals: Option<String>,
     /// Proposed, not solved: why the kept run of Alg. 1 stopped (`budget_spent`,
     /// `step_infeasible`, `retries_exhausted`, `start_unreachable`, `step_limit`); null otherwise.
     #[serde(default)]
@@ -292,7 +322,7 @@ impl PlanArgs {
     }
 }
 
-fn snake<T: Serialize>(v: &T) -> String {
+pub(crate) fn snake<T: Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|x| x.as_str().map(str::to_string)).unwrap_or_default()
 }
 
@@ -321,6 +351,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         risk_weight: a.overrides.risk_weight.unwrap_or(d.risk_weight),
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
         candidate_weight: a.overrides.candidate_weight.unwrap_or(d.candidate_weight),
+        chain_normals: a.overrides.chain_normals.map_or(d.chain_normals, NormalsArg::setting),
         risk_accounting: a.risk_accounting.setting(),
         direction: a.direction.setting(a.model.as_deref() == Some(Path::new("oracle"))),
         model_margin_m: a.model_margin.unwrap_or(d.model_margin_m),
@@ -371,6 +402,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         approach_m: None,
         reversed: None,
         risk_certified_by: None,
+        chain_normals: None,
         failure: None,
         attempts: None,
         attempt_failures: Vec::new(),
@@ -407,6 +439,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             .then(|| OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
         file.risk_certified_by =
             Some(if a.certify == CertifyArg::Exact { "exact_geometry" } else { "model" }.to_string());
+        file.chain_normals = Some(snake(&settings.chain_normals));
         let problem = SafePlanProblem {
             robot: &robot,
             model: model.as_ref(),

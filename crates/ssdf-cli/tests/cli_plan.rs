@@ -65,7 +65,8 @@ fn candidate_keeps_the_inflated_clearance() {
 
 /// `--certify exact` with the shipped network: the path file records what settled the bound,
 /// the bound is within Δ, and `ssdf risk` (Monte-Carlo, independent of the planner) finds the
-/// path's risk within it; the default records `model`.
+/// path's risk within it; the default records `model`. The file also records where the chain
+/// bound's normals came from (`geometry` by default, `--chain-normals model`).
 #[test]
 fn certified_plan_records_and_keeps_its_bound() {
     let dir = std::env::temp_dir().join(format!("ssdf-cli-certify-{}", std::process::id()));
@@ -79,6 +80,7 @@ fn certified_plan_records_and_keeps_its_bound() {
         serde_json::from_str(&ok(&ssdf(&["plan", "--problem", ps, "--certify", "exact", "--out", os, "--json"])))
             .unwrap();
     assert_eq!(v["risk_certified_by"], "exact_geometry", "{}", v["risk_certified_by"]);
+    assert_eq!(v["chain_normals"], "geometry", "{}", v["chain_normals"]);
     let bound = v["risk_bound"].as_f64().unwrap();
     assert!(bound <= 0.1 + 1e-12, "bound {bound}");
     let r: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
@@ -104,11 +106,14 @@ fn certified_plan_records_and_keeps_its_bound() {
         "oracle",
         "--candidates",
         "1",
+        "--chain-normals",
+        "model",
         "--out",
         os,
         "--json",
     ])))
     .unwrap();
     assert_eq!(v["risk_certified_by"], "model");
+    assert_eq!(v["chain_normals"], "model");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -144,8 +144,34 @@ pub struct SafePlanSettings {
     /// step that brought a culled pair close pays for it there, and is retried if that breaks
     /// the budget), so the reported bound does not depend on it.
     pub step_reach_m: Option<f64>,
+    /// Where the chain bound's unit normals come from (chain accounting only): the correlation
+    /// of two events of one sphere ([`crate::chain`]).
+    pub chain_normals: ChainNormals,
     /// The CCIK solver's settings.
     pub ccik: CcikSettings,
+}
+
+/// Where [`RiskAccounting::Chain`]'s unit normals n̂ = ∇ₓd/|∇ₓd| come from. Two events of one
+/// sphere (two links, or one link at two waypoints) are driven by the same random centre c;
+/// linearised in c, their standardised distances are jointly Gaussian with correlation
+/// ρ = n̂_iᵀn̂_p, which sets P(A_i ∩ A_p) in Hunter's bound. The events' own probabilities
+/// P(A_i) — the paper's quantity — always come from the distance model (μ, σ).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ChainNormals {
+    /// Forward differences (+5 mm) of the robot's exact link geometry at the sensed centre: the
+    /// correlation is a property of the sensing model and of the robot's known shape, which
+    /// the stochastic SDF does not model (it gives each pair's μ and σ, not their joint law);
+    /// no network points. Measured on the paper set with the shipped network (proposed alone,
+    /// 2026-12-18, `docs/RESULTS.md` point 4(k)): 43 of 50 solved, none above its bound, bound
+    /// 2.46× the Monte-Carlo risk (median), against 41, none above and 2.73× with
+    /// [`ChainNormals::Model`]. With exact distances (`--model oracle`) both are the same.
+    #[default]
+    Geometry,
+    /// Forward differences (+5 mm) of the distance model's μ (the form until 2026-12-18): the
+    /// network's slope in the point, kinked and off by its own errors, so it understates the
+    /// correlation of events that are nearly the same event.
+    Model,
 }
 
 impl Default for SafePlanSettings {
@@ -173,6 +199,7 @@ impl Default for SafePlanSettings {
             direction: PlanDirection::Both,
             candidate_weight: 30.0,
             step_reach_m: Some(STEP_REACH_M),
+            chain_normals: ChainNormals::Geometry,
             // A looser duality gap than the solver's own default (1e-7): Alg. 1's objectives are
             // ~10–1000 (pose weights 1000 per m²), so 1e-5 is a relative 1e-6–1e-8, Δq moves
             // by ~1e-4 rad, and the risk of the returned Δq is still evaluated exactly (Boole
@@ -531,20 +558,31 @@ impl Planner<'_> {
             }
         }
         let fresh_risk = boole_sum(&pairs, bound, &vec![0.0; n]) + culled_mass;
-        let events =
-            if self.s.risk_accounting == RiskAccounting::Boole { Vec::new() } else { self.events(q, &kept, &pairs) };
+        let events = if self.s.risk_accounting == RiskAccounting::Boole {
+            Vec::new()
+        } else {
+            self.events(q, poses, &kept, &pairs)
+        };
         Step { pairs, culled_mass, fresh_risk, events }
     }
 
-    /// The kept pairs as chain events: margins from `pairs`; unit normals ∇ₓμ by forward
-    /// differences of the model from the sphere centre (+`NORMAL_STEP_M` along each axis, the
-    /// centre's μ from the waypoint's evaluation: smoothed at the scale of the sensor's noise
-    /// rather than the network's sub-millimetre kinks; one Jacobian-free pass over 3 points
-    /// per sphere) for the spheres with a pair of tail ≥ `NORMAL_TAIL`. The other pairs get no
+    /// The kept pairs as chain events: margins from `pairs`; unit normals by forward
+    /// differences (+`NORMAL_STEP_M` along each axis from the sphere centre: smoothed at the
+    /// scale of the sensor's noise rather than at sub-millimetre kinks) of the robot's exact
+    /// geometry or of the model's μ ([`SafePlanSettings::chain_normals`]; the model's take one
+    /// Jacobian-free pass over 3 points per sphere, its centre μ from the waypoint's
+    /// evaluation), for the spheres with a pair of tail ≥ `NORMAL_TAIL`. The other pairs get no
     /// normal, hence no parent: they are counted in full.
-    fn events(&mut self, q: &[f64], kept: &[(usize, Vec<bool>, usize)], pairs: &[RiskPair]) -> Vec<ChainEvent> {
+    fn events(
+        &mut self,
+        q: &[f64],
+        poses: &LinkPoses,
+        kept: &[(usize, Vec<bool>, usize)],
+        pairs: &[RiskPair],
+    ) -> Vec<ChainEvent> {
         let t0 = Instant::now();
         let bound = self.s.bound;
+        let from_model = self.s.chain_normals == ChainNormals::Model;
         let mut normal_row: Vec<Option<usize>> = Vec::with_capacity(kept.len());
         let mut pts = Vec::new();
         let mut first = 0;
@@ -553,7 +591,7 @@ impl Planner<'_> {
             let wanted = pairs[first..first + count].iter().any(|p| bound.value(p.margin_m / p.sigma_m) >= NORMAL_TAIL);
             first += count;
             normal_row.push(wanted.then_some(pts.len() / 3));
-            if wanted {
+            if wanted && from_model {
                 let c = self.spheres[*si].0;
                 for axis in 0..3 {
                     let mut p = c;
@@ -563,10 +601,10 @@ impl Planner<'_> {
             }
         }
         let mut e = DistanceEval::default();
-        if !pts.is_empty() {
+        if from_model && !pts.is_empty() {
             self.model.eval_points_no_jacobian(q, &pts, &mut e).expect("model evaluation on validated inputs");
+            self.model_time += t0.elapsed().as_secs_f64();
         }
-        self.model_time += t0.elapsed().as_secs_f64();
         let mut events = Vec::with_capacity(pairs.len());
         let mut it = pairs.iter();
         for ((si, mask, _), row) in kept.iter().zip(normal_row) {
@@ -576,9 +614,20 @@ impl Planner<'_> {
                 }
                 let pair = it.next().expect("one pair per kept mask entry");
                 let x = pair.margin_m / pair.sigma_m;
-                let centre = pair.margin_m + self.spheres[*si].1 + self.s.model_margin_m;
                 let normal = row.and_then(|row| {
-                    let g: [f64; 3] = std::array::from_fn(|axis| (e.mean(row * 3 + axis, j) - centre) / NORMAL_STEP_M);
+                    let g: [f64; 3] = if from_model {
+                        let centre = pair.margin_m + self.spheres[*si].1 + self.s.model_margin_m;
+                        std::array::from_fn(|axis| (e.mean(row * 3 + axis, j) - centre) / NORMAL_STEP_M)
+                    } else {
+                        let l = self.links[j];
+                        let c = Point3::from(self.spheres[*si].0);
+                        let d0 = self.robot.signed_distance(poses, l, &c);
+                        std::array::from_fn(|axis| {
+                            let mut p = c;
+                            p[axis] += NORMAL_STEP_M;
+                            (self.robot.signed_distance(poses, l, &p) - d0) / NORMAL_STEP_M
+                        })
+                    };
                     let norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
                     (norm > 0.1 && norm.is_finite()).then(|| [g[0] / norm, g[1] / norm, g[2] / norm])
                 });

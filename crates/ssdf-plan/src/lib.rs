@@ -18,7 +18,7 @@ pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;
 pub use hierarchical::{
     candidate_world, densify, plan_safe, plan_safe_candidates, plan_safe_certified, CandidateOptions,
-    CandidatesOutcome, PlanDirection, RiskAccounting, SafePlanFailure, SafePlanOutcome, SafePlanProblem,
+    CandidatesOutcome, ChainNormals, PlanDirection, RiskAccounting, SafePlanFailure, SafePlanOutcome, SafePlanProblem,
     SafePlanSettings, SafePlanStatus, CANDIDATE_INFLATION_DEFAULT, GOAL_STEP_M, GOAL_STEP_RAD,
 };
 pub use oracle::OracleDistance;

@@ -421,3 +421,46 @@ fn failures_name_their_reason_and_keep_the_bound() {
     eprintln!("reasons: {reasons:?}");
     assert!(!reasons.is_empty(), "the tight budgets were expected to stop at least one run");
 }
+
+/// The chain bound's normals from the robot's exact geometry (`ChainNormals::Geometry`, the
+/// default) must be those the exact-distance model's own forward differences give
+/// (`ChainNormals::Model` on the oracle, an independent code path: the model interface, its
+/// per-shape minimum, the centre distance taken from the pair's margin): the same path and
+/// bound. A wrong link, pose or sign in the geometry normals changes the parents and so the
+/// bound.
+#[test]
+fn geometry_normals_equal_the_exact_models_own() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(3, |_| true);
+    let base = SafePlanSettings {
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        direction: ssdf_plan::PlanDirection::Reverse,
+        ..Default::default()
+    };
+    assert_eq!(base.chain_normals, ssdf_plan::ChainNormals::Geometry);
+    let geo = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let s = SafePlanSettings { chain_normals: ssdf_plan::ChainNormals::Model, ..base.clone() };
+    let model = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    // And a bound that does depend on the normals: without parents (Boole) it is larger.
+    let s = SafePlanSettings { risk_accounting: ssdf_plan::RiskAccounting::Boole, ..base.clone() };
+    let boole = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    eprintln!(
+        "geometry normals: {:?} bound {:.6} ({} waypoints); model normals: {:?} bound {:.6}; Boole: {:?} bound {:.6}",
+        geo.status,
+        geo.risk_bound,
+        geo.path.len(),
+        model.status,
+        model.risk_bound,
+        boole.status,
+        boole.risk_bound
+    );
+    assert_eq!(geo.status, model.status);
+    assert_eq!(geo.path.len(), model.path.len());
+    for (a, b) in geo.path.iter().zip(&model.path) {
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() < 1e-6, "paths differ: {a:?} vs {b:?}");
+        }
+    }
+    assert!((geo.risk_bound - model.risk_bound).abs() <= 1e-9 * geo.risk_bound.max(1e-12));
+    assert!(geo.risk_bound > 1e-4, "the problem should carry real risk");
+    assert!(boole.risk_bound > 2.0 * geo.risk_bound, "parents should matter here: Boole {}", boole.risk_bound);
+}
