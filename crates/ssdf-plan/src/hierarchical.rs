@@ -30,8 +30,9 @@
 //!   evaluation counts them exactly. On problem 0 the sphere-level form cut the model time per
 //!   plan 4× (0.48 → 0.11 s exact geometry, 0.64 → 0.22 s network); the pair-level reverse
 //!   mode then 0.28 → 0.17 s (network, stage 10; `docs/RESULTS.md` point 5). (4) Chain events
-//!   get unit normals ∇ₓμ by forward differences (+5 mm) on the spheres with a pair whose tail
-//!   is ≥ 1e-7; the others are counted in full.
+//!   get unit normals ∇ₓd by forward differences (+5 mm) of the robot's exact geometry
+//!   ([`ChainNormals::Geometry`], the default) or of the model's μ ([`ChainNormals::Model`])
+//!   on the spheres with a pair whose tail is ≥ 1e-7; the others are counted in full.
 //! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
 //!   waypoint's bound is, with Boole accounting, the larger of the linearised bound from its
 //!   step and the Boole sum of the fresh evaluation; with chain accounting, what the fresh
@@ -757,8 +758,9 @@ pub const GOAL_STEP_M: f64 = 0.03;
 /// Default [`SafePlanSettings::goal_step_rad`].
 pub const GOAL_STEP_RAD: f64 = 0.15;
 
-/// Step of the normals' forward differences ∇ₓμ ≈ (μ(c + h e_a) − μ(c))/h (m), from the
-/// waypoint's own μ at the centre: 3 model points per sphere. Central differences (±5 mm, 6
+/// Step of the normals' forward differences ∇ₓd ≈ (d(c + h e_a) − d(c))/h (m), of the exact
+/// geometry or, with [`ChainNormals::Model`], of the model's μ from the waypoint's own μ at the
+/// centre (3 model points per sphere). Central differences (±5 mm, 6
 /// points, until 2026-12-18) gave the same solved set on the paper set with the shipped
 /// network (41 of 50, every path within its bound) at twice the points; steps of 1.5 / 2 / 3
 /// cm (and central ±2 cm, the sensor's σ) solved 41 / 40 / 42 (41), none above its bound —
