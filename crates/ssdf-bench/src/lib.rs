@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use ssdf_model::DistanceModel;
 use ssdf_plan::{
     path_length, plan_safe_candidates, rrt_connect, CandidateOptions, ChainNormals, PlanDirection, RiskAccounting,
-    RrtSettings, RrtStatus, SafePlanProblem, SafePlanSettings, SafePlanStatus,
+    RrtSettings, RrtStatus, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
 };
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
@@ -100,6 +100,10 @@ pub struct BenchSettings {
     /// robot's exact geometry; `ssdf plan --chain-normals`).
     #[serde(default)]
     pub chain_normals: Option<ChainNormals>,
+    /// How the CCIK steps' ∂μ/∂q come from the model (`None` = `SafePlanSettings`' default,
+    /// the rigid-body chain rule on its ∇ₓμ; `ssdf plan --step-gradient`).
+    #[serde(default)]
+    pub step_gradient: Option<StepGradient>,
 }
 
 fn forward() -> PlanDirection {
@@ -138,6 +142,7 @@ impl Default for BenchSettings {
             risk_weight: None,
             candidate_weight: None,
             chain_normals: None,
+            step_gradient: None,
         }
     }
 }
@@ -156,6 +161,7 @@ impl BenchSettings {
             risk_weight: self.risk_weight.unwrap_or(d.risk_weight),
             candidate_weight: self.candidate_weight.unwrap_or(d.candidate_weight),
             chain_normals: self.chain_normals.unwrap_or(d.chain_normals),
+            step_gradient: self.step_gradient.unwrap_or(d.step_gradient),
             ..d
         }
     }

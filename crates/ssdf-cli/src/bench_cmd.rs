@@ -149,6 +149,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         risk_weight: a.overrides.risk_weight,
         candidate_weight: a.overrides.candidate_weight,
         chain_normals: a.overrides.chain_normals.map(crate::plan_cmd::NormalsArg::setting),
+        step_gradient: a.overrides.step_gradient.map(crate::plan_cmd::GradientArg::setting),
     };
     settings
         .planner_settings()
@@ -236,6 +237,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     .iter()
     .filter_map(|(name, v, unit)| v.map(|v| format!("{name} {v} {unit}").trim_end().to_string()))
     .chain(settings.chain_normals.map(|n| format!("chain normals from the {}", crate::plan_cmd::snake(&n))))
+    .chain(settings.step_gradient.map(|g| format!("step gradient {}", crate::plan_cmd::snake(&g))))
     .collect();
     let header = if overrides.is_empty() {
         header

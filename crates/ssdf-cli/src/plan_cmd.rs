@@ -12,7 +12,7 @@ use serde::Serialize;
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_plan::{
     path_length, plan_safe_candidates, rrt_connect, ApproachSettings, CandidateOptions, ChainNormals, OracleDistance,
-    RiskAccounting, RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus,
+    RiskAccounting, RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
 };
 use ssdf_scene::CollisionWorld;
 
@@ -211,6 +211,32 @@ pub struct PlannerOverrides {
     /// 2026-12-18: 41 of 50, none above). The same with `--model oracle`.
     #[arg(long, value_enum)]
     pub chain_normals: Option<NormalsArg>,
+    /// How each CCIK step's ∂μ/∂q is taken from the stochastic SDF (the bound never depends on
+    /// it): `rigid` = the rigid-body chain rule on the model's spatial gradient, −n̂ᵀJ_link(x)
+    /// with n̂ = ∇ₓμ/|∇ₓμ| (default; measured on the paper set with the shipped network: 44 of
+    /// 50 solved, none above its bound, mean Monte-Carlo risk 0.019), `model` = the model's
+    /// own ∂μ/∂q (the paper's form: 43, none above, 0.029). The same with `--model oracle`.
+    #[arg(long, value_enum)]
+    pub step_gradient: Option<GradientArg>,
+}
+
+/// `--step-gradient` values.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum GradientArg {
+    /// −n̂ᵀJ_link(x), n̂ the model's ∇ₓμ normalised.
+    Rigid,
+    /// The model's own ∂μ/∂q.
+    Model,
+}
+
+impl GradientArg {
+    /// The planner's setting.
+    pub fn setting(self) -> StepGradient {
+        match self {
+            GradientArg::Rigid => StepGradient::Rigid,
+            GradientArg::Model => StepGradient::Model,
+        }
+    }
 }
 
 /// `--chain-normals` values.
@@ -283,6 +309,10 @@ pub struct PathFile {
     /// link geometry, the default; `model`: the distance model's μ; `--chain-normals`).
     #[serde(default)]
     pub chain_normals: Option<String>,
+    /// Proposed: how the CCIK steps' ∂μ/∂q came from the model (`rigid`: the rigid-body chain
+    /// rule on its ∇ₓμ, the default; `model`: its own ∂μ/∂q; `--step-gradient`).
+    #[serde(default)]
+    pub step_gradient: Option<String>,
     /// Proposed, not solved: why the kept run of Alg. 1 stopped (`budget_spent`,
     /// `step_infeasible`, `retries_exhausted`, `start_unreachable`, `step_limit`); null otherwise.
     #[serde(default)]
@@ -352,6 +382,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
         candidate_weight: a.overrides.candidate_weight.unwrap_or(d.candidate_weight),
         chain_normals: a.overrides.chain_normals.map_or(d.chain_normals, NormalsArg::setting),
+        step_gradient: a.overrides.step_gradient.map_or(d.step_gradient, GradientArg::setting),
         risk_accounting: a.risk_accounting.setting(),
         direction: a.direction.setting(a.model.as_deref() == Some(Path::new("oracle"))),
         model_margin_m: a.model_margin.unwrap_or(d.model_margin_m),
@@ -403,6 +434,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         reversed: None,
         risk_certified_by: None,
         chain_normals: None,
+        step_gradient: None,
         failure: None,
         attempts: None,
         attempt_failures: Vec::new(),
@@ -440,6 +472,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         file.risk_certified_by =
             Some(if a.certify == CertifyArg::Exact { "exact_geometry" } else { "model" }.to_string());
         file.chain_normals = Some(snake(&settings.chain_normals));
+        file.step_gradient = Some(snake(&settings.step_gradient));
         let problem = SafePlanProblem {
             robot: &robot,
             model: model.as_ref(),

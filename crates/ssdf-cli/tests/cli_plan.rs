@@ -81,6 +81,7 @@ fn certified_plan_records_and_keeps_its_bound() {
             .unwrap();
     assert_eq!(v["risk_certified_by"], "exact_geometry", "{}", v["risk_certified_by"]);
     assert_eq!(v["chain_normals"], "geometry", "{}", v["chain_normals"]);
+    assert_eq!(v["step_gradient"], "rigid", "{}", v["step_gradient"]);
     let bound = v["risk_bound"].as_f64().unwrap();
     assert!(bound <= 0.1 + 1e-12, "bound {bound}");
     let r: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
@@ -108,6 +109,8 @@ fn certified_plan_records_and_keeps_its_bound() {
         "1",
         "--chain-normals",
         "model",
+        "--step-gradient",
+        "model",
         "--out",
         os,
         "--json",
@@ -115,5 +118,6 @@ fn certified_plan_records_and_keeps_its_bound() {
     .unwrap();
     assert_eq!(v["risk_certified_by"], "model");
     assert_eq!(v["chain_normals"], "model");
+    assert_eq!(v["step_gradient"], "model");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -50,6 +50,9 @@ pub struct PairGradients {
     pub dof: usize,
     /// `dmean_dq[p·n + i]`: ∂μ/∂q_i of pair p (m/rad or m/m).
     pub dmean_dq: Vec<f64>,
+    /// `dmean_dx[p·3 + a]`: ∂μ/∂x_a of pair p at its point (base frame, unitless), where the
+    /// model provides it ([`NeuralSdf`] does, from the same reverse pass); empty otherwise.
+    pub dmean_dx: Vec<f64>,
 }
 
 impl PairGradients {
@@ -95,6 +98,7 @@ pub trait DistanceModel: Sync {
         check_pairs(pairs, points.len(), out.n_links)?;
         grads.dof = out.dof;
         grads.dmean_dq.clear();
+        grads.dmean_dx.clear();
         for &(r, k) in pairs {
             grads.dmean_dq.extend_from_slice(out.dmean_dq(r, k));
         }
@@ -129,6 +133,7 @@ pub trait DistanceModel: Sync {
         if remapped.is_empty() {
             grads.dof = out.dof;
             grads.dmean_dq.clear();
+            grads.dmean_dx.clear();
             return Ok(());
         }
         self.eval_pair_jacobians(q, &sub, &remapped, &mut DistanceEval::default(), grads)
@@ -437,9 +442,15 @@ impl DistanceModel for NeuralSdf {
         grads.dof = n;
         grads.dmean_dq.clear();
         grads.dmean_dq.resize(pairs.len() * n, 0.0);
+        grads.dmean_dx.clear();
+        grads.dmean_dx.resize(pairs.len() * 3, 0.0);
         for (dq, local) in results.iter().zip(&by_chunk) {
             for (j, &(i, _)) in local.iter().enumerate() {
-                for (o, &v) in grads.dmean_dq[i * n..(i + 1) * n].iter_mut().zip(&dq[j * (n + 3)..j * (n + 3) + n]) {
+                let row = &dq[j * (n + 3)..(j + 1) * (n + 3)];
+                for (o, &v) in grads.dmean_dq[i * n..(i + 1) * n].iter_mut().zip(&row[..n]) {
+                    *o = v as f64;
+                }
+                for (o, &v) in grads.dmean_dx[i * 3..(i + 1) * 3].iter_mut().zip(&row[n..]) {
                     *o = v as f64;
                 }
             }

@@ -139,6 +139,31 @@ fn training_reduces_loss_and_model_round_trips() {
             assert!((fwd - rev).abs() < 1e-4 * (1.0 + fwd.abs()), "pair {p} q{i}: forward {fwd} reverse {rev}");
         }
     }
+    // ∂μ/∂x of each pair (the planner's rigid-body step gradient uses it) against differences
+    // of μ in the point (±0.2 mm; f32 network, so a loose tolerance). A ReLU kink within h
+    // bends one side: the central, forward or backward difference must match.
+    assert_eq!(g.dmean_dx.len(), pairs.len() * 3);
+    let h = 2e-4;
+    let mu_at = |x: [f64; 3], k: usize| {
+        let mut e = DistanceEval::default();
+        bound.eval_points_no_jacobian(&wound, &[x], &mut e).unwrap();
+        e.mean(0, k)
+    };
+    for (p, &(r, k)) in pairs.iter().enumerate().step_by(3) {
+        let mu0 = mu_at(many[r], k);
+        for a in 0..3 {
+            let (mut plus, mut minus) = (many[r], many[r]);
+            plus[a] += h;
+            minus[a] -= h;
+            let (mp, mm) = (mu_at(plus, k), mu_at(minus, k));
+            let diffs = [(mp - mm) / (2.0 * h), (mp - mu0) / h, (mu0 - mm) / h];
+            let rev = g.dmean_dx[3 * p + a];
+            assert!(
+                diffs.iter().any(|fd| (fd - rev).abs() < 1e-2 * (1.0 + fd.abs())),
+                "pair {p} x{a}: differences {diffs:?}, reverse {rev}"
+            );
+        }
+    }
     // Screening and gradients in one call: the pairs are chosen from the call's own μ (the
     // nearest link of every third point, and every link of the first point), and their
     // gradients must be the forward-mode Jacobian's; the same through the trait's default

@@ -33,6 +33,10 @@
 //!   get unit normals ∇ₓd by forward differences (+5 mm) of the robot's exact geometry
 //!   ([`ChainNormals::Geometry`], the default) or of the model's μ ([`ChainNormals::Model`])
 //!   on the spheres with a pair whose tail is ≥ 1e-7; the others are counted in full.
+//! * **Step gradients**: each kept pair's ∂μ/∂q in Prob. 2 comes from the stochastic SDF by
+//!   the rigid-body chain rule on its spatial gradient, −n̂ᵀJ_link(x) with n̂ = ∇ₓμ/|∇ₓμ|
+//!   from the same reverse pass ([`StepGradient::Rigid`], the default), or is the network's
+//!   own ∂μ/∂q ([`StepGradient::Model`]); the bound never depends on it.
 //! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
 //!   waypoint's bound is, with Boole accounting, the larger of the linearised bound from its
 //!   step and the Boole sum of the fresh evaluation; with chain accounting, what the fresh
@@ -148,8 +152,53 @@ pub struct SafePlanSettings {
     /// Where the chain bound's unit normals come from (chain accounting only): the correlation
     /// of two events of one sphere ([`crate::chain`]).
     pub chain_normals: ChainNormals,
+    /// How each pair's ∂μ/∂q in the CCIK step (Prob. 2's linearised margins) is taken from
+    /// the stochastic SDF.
+    pub step_gradient: StepGradient,
     /// The CCIK solver's settings.
     pub ccik: CcikSettings,
+}
+
+/// How Prob. 2's per-pair gradients ∂μ_kr/∂q are taken from the stochastic SDF. The bound
+/// never depends on it: every waypoint's risk is the model's fresh μ and σ there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StepGradient {
+    /// The rigid-body chain rule on the model's spatial gradient: link k is rigid, so its
+    /// distance to a fixed point x obeys ∂d_k/∂q = −∇ₓd_kᵀ J_k(q, x), J_k the velocity
+    /// Jacobian of the point x attached to link k (exact kinematics); with n̂ = ∇ₓμ/|∇ₓμ| from
+    /// the network's reverse pass at the sensed centre (a distance has |∇ₓd| = 1 outside the
+    /// link), ∂μ/∂q ≈ −n̂ᵀ J_k. The network's direct ∂μ/∂q errs systematically where it errs
+    /// in q — the steps then lower the risk the network sees more than the true one (they
+    /// chase its errors, `docs/RESULTS.md` point 4(k)); its slope in x is learned over points
+    /// spread all around each link. Measured on the paper set with the shipped network
+    /// (proposed alone, 2026-12-18, point 4(l)): 44 of 50 solved, none above its bound, mean
+    /// Monte-Carlo risk of the solved 0.019, against 43, none above and 0.029 with
+    /// [`StepGradient::Model`]. A model that gives no ∇ₓμ (or one shorter than 0.1) falls
+    /// back to its ∂μ/∂q; for exact distances (`--model oracle`) the two are the same.
+    #[default]
+    Rigid,
+    /// The model's own ∂μ/∂q (reverse mode through the encoding), the paper's form.
+    Model,
+}
+
+/// [`StepGradient::Rigid`]: −n̂ᵀ J_link(x) with n̂ = `dmean_dx` normalised, or `None` when the
+/// model gave no spatial gradient or a degenerate one (|∇ₓμ| < 0.1). `jac` is scratch.
+pub(crate) fn rigid_gradient(
+    robot: &RobotModel,
+    poses: &LinkPoses,
+    link: usize,
+    point_in_world: &Point3<f64>,
+    dmean_dx: Option<&[f64]>,
+    jac: &mut Matrix6xX<f64>,
+) -> Option<Vec<f64>> {
+    let dx = dmean_dx?;
+    let norm = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
+    if !(norm >= 0.1 && norm.is_finite()) {
+        return None;
+    }
+    robot.jacobian(poses, link, point_in_world, jac);
+    Some((0..robot.dof()).map(|i| -(0..3).map(|a| dx[a] * jac[(a, i)]).sum::<f64>() / norm).collect())
 }
 
 /// Where [`RiskAccounting::Chain`]'s unit normals n̂ = ∇ₓd/|∇ₓd| come from. Two events of one
@@ -201,6 +250,7 @@ impl Default for SafePlanSettings {
             candidate_weight: 30.0,
             step_reach_m: Some(STEP_REACH_M),
             chain_normals: ChainNormals::Geometry,
+            step_gradient: StepGradient::Rigid,
             // A looser duality gap than the solver's own default (1e-7): Alg. 1's objectives are
             // ~10–1000 (pose weights 1000 per m²), so 1e-5 is a relative 1e-6–1e-8, Δq moves
             // by ~1e-4 rad, and the risk of the returned Δq is still evaluated exactly (Boole
@@ -543,6 +593,7 @@ impl Planner<'_> {
         }
         self.model_time += t0.elapsed().as_secs_f64();
         let n = q.len();
+        let mut jac = Matrix6xX::zeros(n);
         let mut pairs = Vec::with_capacity(grad_of.len());
         let mut it = grad_of.iter();
         for (si, mask, row) in &kept {
@@ -553,7 +604,21 @@ impl Planner<'_> {
                     pairs.push(RiskPair {
                         margin_m: e2.mean(*row, j) - r - self.s.model_margin_m,
                         sigma_m: e2.std(*row, j).max(1e-6),
-                        grad: gp.map_or_else(|| vec![0.0; n], |p| g.dq(p).to_vec()),
+                        grad: gp.map_or_else(
+                            || vec![0.0; n],
+                            |p| match self.s.step_gradient {
+                                StepGradient::Rigid => rigid_gradient(
+                                    self.robot,
+                                    poses,
+                                    self.links[j],
+                                    &Point3::from(self.spheres[*si].0),
+                                    g.dmean_dx.get(3 * p..3 * p + 3),
+                                    &mut jac,
+                                )
+                                .unwrap_or_else(|| g.dq(p).to_vec()),
+                                StepGradient::Model => g.dq(p).to_vec(),
+                            },
+                        ),
                     });
                 }
             }

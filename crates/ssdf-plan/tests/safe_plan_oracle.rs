@@ -464,3 +464,101 @@ fn geometry_normals_equal_the_exact_models_own() {
     assert!(geo.risk_bound > 1e-4, "the problem should carry real risk");
     assert!(boole.risk_bound > 2.0 * geo.risk_bound, "parents should matter here: Boole {}", boole.risk_bound);
 }
+
+/// A distance model that knows μ, σ and ∇ₓμ exactly (the oracle's, ∇ₓμ by central
+/// differences of its distances) but whose own ∂μ/∂q is useless (zero): what
+/// `StepGradient::Rigid` needs and `StepGradient::Model` lacks.
+struct SpatialOnly(OracleDistance);
+
+impl ssdf_model::DistanceModel for SpatialOnly {
+    fn link_names(&self) -> &[String] {
+        self.0.link_names()
+    }
+    fn dof(&self) -> usize {
+        self.0.dof()
+    }
+    fn eval_points(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        out: &mut ssdf_model::DistanceEval,
+    ) -> Result<(), ssdf_model::ModelError> {
+        self.0.eval_points(q, points, out)?;
+        out.dmean_dq.iter_mut().for_each(|v| *v = 0.0);
+        Ok(())
+    }
+    fn eval_pair_jacobians(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        pairs: &[(usize, usize)],
+        out: &mut ssdf_model::DistanceEval,
+        grads: &mut ssdf_model::PairGradients,
+    ) -> Result<(), ssdf_model::ModelError> {
+        self.eval_points(q, points, out)?;
+        grads.dof = out.dof;
+        grads.dmean_dq = vec![0.0; pairs.len() * out.dof];
+        grads.dmean_dx.clear();
+        let h = 1e-6;
+        let mut e = ssdf_model::DistanceEval::default();
+        for &(r, k) in pairs {
+            for a in 0..3 {
+                let (mut plus, mut minus) = (points[r], points[r]);
+                plus[a] += h;
+                minus[a] -= h;
+                self.0.eval_points(q, &[plus, minus], &mut e)?;
+                grads.dmean_dx.push((e.mean(0, k) - e.mean(1, k)) / (2.0 * h));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `StepGradient::Rigid` (the default) builds each step's ∂μ/∂q from the model's spatial
+/// gradient and the robot's kinematics, −n̂ᵀJ_link(x). Given exact ∇ₓμ and nothing else, it
+/// must reproduce the plan that the oracle's own analytic ∂d/∂q gives (an independent code
+/// path, checked against finite differences in q in `oracle.rs`): the same path and bound.
+/// With `StepGradient::Model` the same wrapper's zero ∂μ/∂q leaves the steps blind to the
+/// risk, and the plan differs. A wrong link, point, sign or Jacobian in the rigid form breaks
+/// the first comparison.
+#[test]
+fn rigid_step_gradient_equals_the_exact_one() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(3, |_| true);
+    let base = SafePlanSettings {
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        direction: ssdf_plan::PlanDirection::Reverse,
+        step_gradient: ssdf_plan::StepGradient::Model,
+        ..Default::default()
+    };
+    assert_eq!(SafePlanSettings::default().step_gradient, ssdf_plan::StepGradient::Rigid);
+    let exact = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let spatial = SpatialOnly(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
+    let s = SafePlanSettings { step_gradient: ssdf_plan::StepGradient::Rigid, ..base.clone() };
+    let rigid = plan_safe(&robot, &spatial, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let blind = plan_safe(&robot, &spatial, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    eprintln!(
+        "exact ∂d/∂q: {:?} bound {:.6} ({} waypoints); rigid from ∇ₓμ: {:?} bound {:.6} ({}); zero ∂μ/∂q: {:?} bound {:.6} ({})",
+        exact.status,
+        exact.risk_bound,
+        exact.path.len(),
+        rigid.status,
+        rigid.risk_bound,
+        rigid.path.len(),
+        blind.status,
+        blind.risk_bound,
+        blind.path.len()
+    );
+    assert_eq!(exact.status, SafePlanStatus::Solved);
+    assert_eq!(rigid.status, exact.status);
+    assert_eq!(rigid.path.len(), exact.path.len());
+    for (a, b) in rigid.path.iter().zip(&exact.path) {
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() < 1e-5, "paths differ: {a:?} vs {b:?}");
+        }
+    }
+    assert!((rigid.risk_bound - exact.risk_bound).abs() <= 1e-6 * exact.risk_bound.max(1e-12));
+    assert!(exact.risk_bound > 1e-4, "the problem should carry real risk");
+    let same_blind = blind.path.len() == exact.path.len()
+        && blind.path.iter().zip(&exact.path).all(|(a, b)| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5));
+    assert!(!same_blind, "the zero ∂μ/∂q should change the plan");
+}
