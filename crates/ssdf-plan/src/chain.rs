@@ -17,8 +17,9 @@
 //! form a forest and waypoint j adds Σ_i [P(A_i) − P(A_i ∩ A_p)] to the bound.
 //!
 //! The joint law of two events of the same sphere: the sphere centre c ~ N(ĉ, σ²I₃) and each
-//! distance linearised in c, d_i(c) ≈ μ_i + n_iᵀ(c − ĉ) with n_i = ∇ₓμ_i (the network's own
-//! gradient in the point); the standardised distances are then jointly Gaussian with
+//! distance linearised in c, d_i(c) ≈ μ_i + n_iᵀ(c − ĉ) with n_i = ∇ₓd_i (by default from the
+//! robot's exact link geometry, or from the model's μ: `SafePlanSettings::chain_normals`); the
+//! standardised distances are then jointly Gaussian with
 //! correlation ρ = n̂_iᵀn̂_p. With margins x_i = (μ_i − r)/σ_i, P(A_i ∩ A_p) =
 //! Φ₂(−x_i, −x_p; ρ), computed by Genz's algorithm ([`bvn_upper`]). This is the same kind of
 //! Gaussian model as the paper's per-pair one, extended by the correlation its single point
