@@ -397,7 +397,9 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let out = multi.outcome;
             // The 0 % run's time counts only where its path is the candidate used.
             row.time_candidate_s = multi.extra_candidate_time_s + if reused { t_cand } else { 0.0 };
-            row.time_total_s = row.time_candidate_s;
+            // Wall clock: attempts after the first run two at a time, so the phases' sums may
+            // exceed it.
+            row.time_total_s = multi.wall_time_s + if reused { t_cand } else { 0.0 };
             if out.status == SafePlanStatus::NoCandidate {
                 rows.push(row);
                 return rows;
@@ -419,7 +421,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.ccik_steps = out.steps;
             row.ccik_step_median_s = percentile(&out.ccik_step_times_s, 0.5);
             row.time_safe_s = multi.safe_time_s;
-            row.time_total_s = row.time_candidate_s + multi.safe_time_s;
+
             if out.path.len() >= 2 {
                 let est = mc_risk(robot, &p.noise_free, &spheres, sigma, &out.path, &mc);
                 row.mc_risk = est.risk;

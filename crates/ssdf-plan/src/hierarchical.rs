@@ -1369,6 +1369,10 @@ pub struct CandidatesOutcome {
     pub extra_candidate_time_s: f64,
     /// Time spent in Alg. 1 over all attempts (s).
     pub safe_time_s: f64,
+    /// Wall-clock time of the whole call (s). Attempts after the first run two at a time, so
+    /// this may be less than `extra_candidate_time_s + safe_time_s`, which sum each attempt's
+    /// own durations.
+    pub wall_time_s: f64,
 }
 
 /// Alg. 1 over up to `max_attempts` RRT-Connect candidates: the first planned with `seed`,
@@ -1379,7 +1383,13 @@ pub struct CandidatesOutcome {
 /// [`crate::approach`], attempt k with the length scaled by [`ATTEMPT_APPROACH_SCALES`]`[k % 3]`;
 /// a candidate straight to the goal (`first`, or planned here with `seed`) is used only where
 /// the approach cannot be built or the first attempt finds no route to the pre-grasp state.
-/// An RRT-Connect run that times out ends the attempts.
+/// An RRT-Connect run that times out ends the attempts. The first attempt runs alone; the
+/// later ones two at a time (`rayon::join`: Alg. 1 keeps about 1.2 of 2 cores busy), their
+/// results taken in attempt order, so the outcome is the sequential one (test
+/// `concurrent_attempts_equal_sequential_ones`); [`CandidatesOutcome::wall_time_s`] is the
+/// call's wall-clock time. Measured on the paper set with the shipped network (all 50
+/// problems, interleaved with the sequential binary, 2026-12-18): process wall time p95 5.89 →
+/// 4.64 s, summed 73.3 → 62.9 s, median unchanged, the same rows.
 pub fn plan_safe_candidates(
     p: &SafePlanProblem,
     c: &CandidateOptions,
@@ -1404,89 +1414,136 @@ pub fn plan_safe_candidates(
         *extra += out.plan_time_s + out.simplify_time_s;
         ((out.status == crate::RrtStatus::Solved).then_some(out.path), out.status)
     };
+    let wall = Instant::now();
     let mut tried = 0;
     let mut failures = Vec::new();
-    for k in 0..c.max_attempts.max(1) {
+    let n_attempts = c.max_attempts.max(1);
+    // The approach states of attempt k's slot (built here, not inside the concurrent attempts).
+    let mut approach_for = |k: usize, extra: &mut f64| -> Option<ApproachLine> {
+        let a = c.approach?;
+        let slot = k % ATTEMPT_APPROACH_SCALES.len();
+        approaches[slot]
+            .get_or_insert_with(|| {
+                let t = Instant::now();
+                let a =
+                    crate::ApproachSettings { distance_m: a.distance_m * ATTEMPT_APPROACH_SCALES[slot], ..a.clone() };
+                let st = crate::approach_states(robot, world, tip, goal, goal_pose, &a)
+                    .map(|st| (st.clone(), crate::approach::tip_travel_m(robot, tip, &st)));
+                *extra += t.elapsed().as_secs_f64();
+                st
+            })
+            .clone()
+    };
+    // Attempt k ≥ 1: RRT-Connect (seed + k) to the pre-grasp state of `states` (or to the goal),
+    // then Alg. 1 on it. Independent of every other attempt (its own seed, shared inputs read
+    // only), so two of them may run at once.
+    let run_attempt = |k: usize, states: &Option<ApproachLine>| -> Attempt {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(c.seed + k as u64);
+        let out = match states {
+            Some((st, _)) => crate::approach::plan_to_approach(robot, world, start, st, c.rrt, &mut rng),
+            None => crate::rrt_connect(robot, world, start, goal, c.rrt, &mut rng),
+        };
+        let extra = out.plan_time_s + out.simplify_time_s;
+        if out.status != crate::RrtStatus::Solved {
+            return Attempt { rrt_status: out.status, candidate: None, extra, safe: 0.0 };
+        }
+        let run =
+            plan_safe_certified(robot, model, certifier, spheres, noise_free, &out.path, tip, goal_pose, settings);
+        let safe = run.total_time_s;
+        let approach_m = states.as_ref().map(|(_, m)| *m);
+        Attempt { rrt_status: out.status, candidate: Some((out.path, approach_m, run)), extra, safe }
+    };
+    let mut k = 0;
+    while k < n_attempts {
         // An RRT-Connect run that hit its time limit ends the attempts: the next seeds face the
         // same scene (MotionBenchMaker table_pick scene 25 spent 6 × 10 s without this).
         if last_status == crate::RrtStatus::Timeout {
             break;
         }
-        tried = k + 1;
-        let s = c.seed + k as u64;
-        let slot = k % ATTEMPT_APPROACH_SCALES.len();
-        let states = match c.approach {
-            None => None,
-            Some(a) => approaches[slot]
-                .get_or_insert_with(|| {
-                    let t = Instant::now();
-                    let a = crate::ApproachSettings {
-                        distance_m: a.distance_m * ATTEMPT_APPROACH_SCALES[slot],
-                        ..a.clone()
-                    };
-                    let st = crate::approach_states(robot, world, tip, goal, goal_pose, &a)
-                        .map(|st| (st.clone(), crate::approach::tip_travel_m(robot, tip, &st)));
-                    extra += t.elapsed().as_secs_f64();
-                    st
-                })
-                .clone(),
-        };
-        let (cand, approach_m) = if k == 0 && states.is_none() {
-            let (path, status) = straight(&mut extra);
-            last_status = status;
-            match path {
-                Some(path) => (path, None),
-                None => continue,
-            }
-        } else {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
-            let out = match &states {
-                Some((st, _)) => crate::approach::plan_to_approach(robot, world, start, st, c.rrt, &mut rng),
-                None => crate::rrt_connect(robot, world, start, goal, c.rrt, &mut rng),
-            };
-            extra += out.plan_time_s + out.simplify_time_s;
-            last_status = out.status;
-            match (out.status == crate::RrtStatus::Solved, &states) {
-                (true, st) => (out.path, st.as_ref().map(|(_, m)| *m)),
-                // No route to the pre-grasp state: the first attempt tries the plain candidate.
-                (false, _) if k == 0 => {
+        // The first attempt alone (most problems end there, with both cores inside Alg. 1);
+        // the later ones two at a time (Alg. 1 keeps ~1.2 of the 2 cores busy), their results
+        // taken in attempt order, as if run one after the other.
+        let results: Vec<(usize, Attempt)> = if k == 0 {
+            let states = approach_for(0, &mut extra);
+            let attempt = if states.is_none() {
+                let (path, status) = straight(&mut extra);
+                match path {
+                    Some(path) => {
+                        let run = plan_safe_certified(
+                            robot, model, certifier, spheres, noise_free, &path, tip, goal_pose, settings,
+                        );
+                        let safe = run.total_time_s;
+                        Attempt { rrt_status: status, candidate: Some((path, None, run)), extra: 0.0, safe }
+                    }
+                    None => Attempt { rrt_status: status, candidate: None, extra: 0.0, safe: 0.0 },
+                }
+            } else {
+                let a = run_attempt(0, &states);
+                if a.candidate.is_some() {
+                    a
+                } else {
+                    // No route to the pre-grasp state: the first attempt tries the plain candidate.
+                    extra += a.extra;
                     let (path, status) = straight(&mut extra);
-                    last_status = status;
                     match path {
-                        Some(path) => (path, None),
-                        None => continue,
+                        Some(path) => {
+                            let run = plan_safe_certified(
+                                robot, model, certifier, spheres, noise_free, &path, tip, goal_pose, settings,
+                            );
+                            let safe = run.total_time_s;
+                            Attempt { rrt_status: status, candidate: Some((path, None, run)), extra: 0.0, safe }
+                        }
+                        None => Attempt { rrt_status: status, candidate: None, extra: 0.0, safe: 0.0 },
                     }
                 }
-                (false, _) => continue,
-            }
+            };
+            vec![(0, attempt)]
+        } else if k + 1 < n_attempts {
+            let (sa, sb) = (approach_for(k, &mut extra), approach_for(k + 1, &mut extra));
+            let (a, b) = rayon::join(|| run_attempt(k, &sa), || run_attempt(k + 1, &sb));
+            vec![(k, a), (k + 1, b)]
+        } else {
+            let sa = approach_for(k, &mut extra);
+            vec![(k, run_attempt(k, &sa))]
         };
-        let out = plan_safe_certified(robot, model, certifier, spheres, noise_free, &cand, tip, goal_pose, settings);
-        safe += out.total_time_s;
-        failures.extend(out.failure);
-        let solved = out.status == SafePlanStatus::Solved;
-        // A reversed partial path does not start at the start: any forward one is kept first.
-        let key = |o: &SafePlanOutcome| (o.reversed, o.final_position_error_m);
-        let better = best.as_ref().is_none_or(|b| key(&out) < key(&b.outcome));
-        if solved || better {
-            best = Some(CandidatesOutcome {
-                outcome: out,
-                candidate: cand,
-                candidate_status: crate::RrtStatus::Solved,
-                seed: s,
-                approach_m,
-                attempts: 0,
-                attempt_failures: Vec::new(),
-                extra_candidate_time_s: 0.0,
-                safe_time_s: 0.0,
-            });
-        }
-        if solved {
-            let mut b = best.expect("just set");
-            b.attempts = k + 1;
-            b.attempt_failures = failures;
-            b.extra_candidate_time_s = extra;
-            b.safe_time_s = safe;
-            return b;
+        k += results.len();
+        for (kk, a) in results {
+            if last_status == crate::RrtStatus::Timeout {
+                break; // the attempt after a timeout would not have run
+            }
+            tried = kk + 1;
+            extra += a.extra;
+            safe += a.safe;
+            last_status = a.rrt_status;
+            let Some((cand, approach_m, out)) = a.candidate else { continue };
+            failures.extend(out.failure);
+            let solved = out.status == SafePlanStatus::Solved;
+            // A reversed partial path does not start at the start: any forward one is kept first.
+            let key = |o: &SafePlanOutcome| (o.reversed, o.final_position_error_m);
+            let better = best.as_ref().is_none_or(|b| key(&out) < key(&b.outcome));
+            if solved || better {
+                best = Some(CandidatesOutcome {
+                    outcome: out,
+                    candidate: cand,
+                    candidate_status: crate::RrtStatus::Solved,
+                    seed: c.seed + kk as u64,
+                    approach_m,
+                    attempts: 0,
+                    attempt_failures: Vec::new(),
+                    extra_candidate_time_s: 0.0,
+                    safe_time_s: 0.0,
+                    wall_time_s: 0.0,
+                });
+            }
+            if solved {
+                let mut b = best.expect("just set");
+                b.attempts = kk + 1;
+                b.attempt_failures = failures;
+                b.extra_candidate_time_s = extra;
+                b.safe_time_s = safe;
+                b.wall_time_s = wall.elapsed().as_secs_f64();
+                return b;
+            }
         }
     }
     let mut b = best.unwrap_or_else(|| {
@@ -1520,11 +1577,22 @@ pub fn plan_safe_candidates(
             attempt_failures: Vec::new(),
             extra_candidate_time_s: 0.0,
             safe_time_s: 0.0,
+            wall_time_s: 0.0,
         }
     });
     b.attempts = if b.candidate.is_empty() { 0 } else { tried };
     b.attempt_failures = failures;
     b.extra_candidate_time_s = extra;
     b.safe_time_s = safe;
+    b.wall_time_s = wall.elapsed().as_secs_f64();
     b
+}
+
+/// One attempt of [`plan_safe_candidates`]: its RRT-Connect status, its candidate with the
+/// approach's tip travel and its Alg. 1 run (none without a candidate), and its times (s).
+struct Attempt {
+    rrt_status: crate::RrtStatus,
+    candidate: Option<(Vec<Vec<f64>>, Option<f64>, SafePlanOutcome)>,
+    extra: f64,
+    safe: f64,
 }

@@ -562,3 +562,108 @@ fn rigid_step_gradient_equals_the_exact_one() {
         && blind.path.iter().zip(&exact.path).all(|(a, b)| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5));
     assert!(!same_blind, "the zero ∂μ/∂q should change the plan");
 }
+
+/// `plan_safe_candidates` runs the attempts after the first two at a time; the outcome must be
+/// what running them one after the other gives (an independent reference built here from the
+/// public pieces: attempt k = RRT-Connect with seed + k to the pre-grasp state of the approach
+/// scaled by `ATTEMPT_APPROACH_SCALES[k % 3]`, then Alg. 1): the first solved attempt in
+/// order, else the partial path ending nearest the goal, with the same attempt count, seed,
+/// path, bound and per-attempt failures. Exact geometry, Δ = 0.02 (tight: measured, problem 3's
+/// second and third attempts both solve it — they run together, and the second must be kept —,
+/// problem 9 is solved only by its sixth attempt and problem 4 by none).
+#[test]
+fn concurrent_attempts_equal_sequential_ones() {
+    use rand::SeedableRng;
+    for seed in [3u64, 9, 4] {
+        let Setup { robot, p, spheres, oracle, tip, goal_pose, .. } = setup(seed, |_| true);
+        let s = SafePlanSettings {
+            risk_budget: 0.02,
+            risk_accounting: ssdf_plan::RiskAccounting::Chain,
+            direction: ssdf_plan::PlanDirection::Reverse,
+            ..Default::default()
+        };
+        let (world, _) = ssdf_plan::candidate_world(
+            &robot,
+            &p.noise_free,
+            &spheres,
+            &p.start,
+            &p.goal,
+            ssdf_plan::CANDIDATE_INFLATION_DEFAULT,
+        );
+        let rrt = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
+        let approach = ssdf_plan::ApproachSettings::default();
+        let problem = ssdf_plan::SafePlanProblem {
+            robot: &robot,
+            model: &oracle,
+            certifier: None,
+            spheres: &spheres,
+            noise_free: &p.noise_free,
+            world: &world,
+            start: &p.start,
+            goal: &p.goal,
+            tip,
+            goal_pose: &goal_pose,
+        };
+        let attempts = 6;
+        let options = ssdf_plan::CandidateOptions {
+            first: None,
+            seed: 0,
+            max_attempts: attempts,
+            rrt: &rrt,
+            approach: Some(&approach),
+        };
+        let multi = ssdf_plan::plan_safe_candidates(&problem, &options, &s);
+        // The reference, one attempt after the other.
+        let mut failures = Vec::new();
+        let mut best: Option<(usize, ssdf_plan::SafePlanOutcome)> = None;
+        for k in 0..attempts {
+            let a = ssdf_plan::ApproachSettings {
+                distance_m: approach.distance_m * ssdf_plan::ATTEMPT_APPROACH_SCALES[k % 3],
+                ..approach.clone()
+            };
+            let states = ssdf_plan::approach_states(&robot, &world, tip, &p.goal, &goal_pose, &a).expect("approach");
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(k as u64);
+            let cand = ssdf_plan::plan_to_approach(&robot, &world, &p.start, &states, &rrt, &mut rng);
+            assert_eq!(cand.status, RrtStatus::Solved);
+            let out = ssdf_plan::plan_safe_certified(
+                &robot,
+                &oracle,
+                None,
+                &spheres,
+                &p.noise_free,
+                &cand.path,
+                tip,
+                &goal_pose,
+                &s,
+            );
+            failures.extend(out.failure);
+            let solved = out.status == SafePlanStatus::Solved;
+            let key = |o: &ssdf_plan::SafePlanOutcome| (o.reversed, o.final_position_error_m);
+            if solved || best.as_ref().is_none_or(|(_, b)| key(&out) < key(b)) {
+                best = Some((k, out));
+            }
+            if solved {
+                break;
+            }
+        }
+        let (k, reference) = best.expect("a candidate");
+        eprintln!(
+            "problem {seed}: reference keeps attempt {} ({:?}, bound {:.5}); concurrent: seed {} after {} attempts ({:?}, bound {:.5})",
+            k + 1,
+            reference.status,
+            reference.risk_bound,
+            multi.seed,
+            multi.attempts,
+            multi.outcome.status,
+            multi.outcome.risk_bound
+        );
+        assert_eq!(multi.seed, k as u64);
+        assert_eq!(multi.outcome.status, reference.status);
+        let tried = if reference.status == SafePlanStatus::Solved { k + 1 } else { attempts };
+        assert_eq!(multi.attempts, tried);
+        assert_eq!(multi.attempt_failures, failures);
+        assert_eq!(multi.outcome.path, reference.path);
+        assert_eq!(multi.outcome.risk_bound, reference.risk_bound);
+        assert!(multi.wall_time_s > 0.0 && multi.wall_time_s.is_finite());
+    }
+}
