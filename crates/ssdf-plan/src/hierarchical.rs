@@ -1465,36 +1465,27 @@ pub fn plan_safe_candidates(
         // taken in attempt order, as if run one after the other.
         let results: Vec<(usize, Attempt)> = if k == 0 {
             let states = approach_for(0, &mut extra);
+            // The candidate straight to the goal (where the approach cannot be built or the
+            // first attempt finds no route to the pre-grasp state), then Alg. 1 on it.
+            let straight_attempt = |extra: &mut f64| {
+                let (path, status) = straight(extra);
+                let Some(path) = path else {
+                    return Attempt { rrt_status: status, candidate: None, extra: 0.0, safe: 0.0 };
+                };
+                let run =
+                    plan_safe_certified(robot, model, certifier, spheres, noise_free, &path, tip, goal_pose, settings);
+                let safe = run.total_time_s;
+                Attempt { rrt_status: status, candidate: Some((path, None, run)), extra: 0.0, safe }
+            };
             let attempt = if states.is_none() {
-                let (path, status) = straight(&mut extra);
-                match path {
-                    Some(path) => {
-                        let run = plan_safe_certified(
-                            robot, model, certifier, spheres, noise_free, &path, tip, goal_pose, settings,
-                        );
-                        let safe = run.total_time_s;
-                        Attempt { rrt_status: status, candidate: Some((path, None, run)), extra: 0.0, safe }
-                    }
-                    None => Attempt { rrt_status: status, candidate: None, extra: 0.0, safe: 0.0 },
-                }
+                straight_attempt(&mut extra)
             } else {
                 let a = run_attempt(0, &states);
                 if a.candidate.is_some() {
                     a
                 } else {
-                    // No route to the pre-grasp state: the first attempt tries the plain candidate.
                     extra += a.extra;
-                    let (path, status) = straight(&mut extra);
-                    match path {
-                        Some(path) => {
-                            let run = plan_safe_certified(
-                                robot, model, certifier, spheres, noise_free, &path, tip, goal_pose, settings,
-                            );
-                            let safe = run.total_time_s;
-                            Attempt { rrt_status: status, candidate: Some((path, None, run)), extra: 0.0, safe }
-                        }
-                        None => Attempt { rrt_status: status, candidate: None, extra: 0.0, safe: 0.0 },
-                    }
+                    straight_attempt(&mut extra)
                 }
             };
             vec![(0, attempt)]
