@@ -59,6 +59,11 @@ fn assert_deterministically_valid(robot: &RobotModel, p: &ssdf_scene::Problem, p
     }
 }
 
+/// Two paths with the same waypoints, joint by joint within `tol` (rad or m).
+fn same_path(a: &[Vec<f64>], b: &[Vec<f64>], tol: f64) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(u, v)| u.iter().zip(v).all(|(x, y)| (x - y).abs() < tol))
+}
+
 #[test]
 fn oracle_plan_reaches_goal_within_budget() {
     // Keep the two objects farthest from the can: a feasible but non-trivial set.
@@ -454,12 +459,7 @@ fn geometry_normals_equal_the_exact_models_own() {
         boole.risk_bound
     );
     assert_eq!(geo.status, model.status);
-    assert_eq!(geo.path.len(), model.path.len());
-    for (a, b) in geo.path.iter().zip(&model.path) {
-        for (x, y) in a.iter().zip(b) {
-            assert!((x - y).abs() < 1e-6, "paths differ: {a:?} vs {b:?}");
-        }
-    }
+    assert!(same_path(&geo.path, &model.path, 1e-6), "paths differ: {:?} vs {:?}", geo.path, model.path);
     assert!((geo.risk_bound - model.risk_bound).abs() <= 1e-9 * geo.risk_bound.max(1e-12));
     assert!(geo.risk_bound > 1e-4, "the problem should carry real risk");
     assert!(boole.risk_bound > 2.0 * geo.risk_bound, "parents should matter here: Boole {}", boole.risk_bound);
@@ -550,17 +550,10 @@ fn rigid_step_gradient_equals_the_exact_one() {
     );
     assert_eq!(exact.status, SafePlanStatus::Solved);
     assert_eq!(rigid.status, exact.status);
-    assert_eq!(rigid.path.len(), exact.path.len());
-    for (a, b) in rigid.path.iter().zip(&exact.path) {
-        for (x, y) in a.iter().zip(b) {
-            assert!((x - y).abs() < 1e-5, "paths differ: {a:?} vs {b:?}");
-        }
-    }
+    assert!(same_path(&rigid.path, &exact.path, 1e-5), "paths differ: {:?} vs {:?}", rigid.path, exact.path);
     assert!((rigid.risk_bound - exact.risk_bound).abs() <= 1e-6 * exact.risk_bound.max(1e-12));
     assert!(exact.risk_bound > 1e-4, "the problem should carry real risk");
-    let same_blind = blind.path.len() == exact.path.len()
-        && blind.path.iter().zip(&exact.path).all(|(a, b)| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5));
-    assert!(!same_blind, "the zero ∂μ/∂q should change the plan");
+    assert!(!same_path(&blind.path, &exact.path, 1e-5), "the zero ∂μ/∂q should change the plan");
 }
 
 /// `plan_safe_candidates` runs the attempts after the first two at a time; the outcome must be
