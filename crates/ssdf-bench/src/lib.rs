@@ -100,8 +100,8 @@ pub struct BenchSettings {
     /// robot's exact geometry; `ssdf plan --chain-normals`).
     #[serde(default)]
     pub chain_normals: Option<ChainNormals>,
-    /// How the CCIK steps' ∂μ/∂q come from the model (`None` = `SafePlanSettings`' default,
-    /// the rigid-body chain rule on its ∇ₓμ; `ssdf plan --step-gradient`).
+    /// How the CCIK steps' ∂μ/∂q are taken (`None` = `SafePlanSettings`' default, the
+    /// rigid-body chain rule on the robot's exact link normals; `ssdf plan --step-gradient`).
     #[serde(default)]
     pub step_gradient: Option<StepGradient>,
 }

@@ -169,7 +169,9 @@ pub struct PlanArgs {
     seed: u64,
     /// Alg. 1 attempts for the proposed planner, until one is solved: attempt k plans a fresh
     /// RRT-Connect candidate (seed + k) ending with the straight approach at 1, 1.5, 0.6 × the
-    /// `--approach` length (repeating).
+    /// `--approach` length (repeating), and runs Alg. 1 on it with the risk weight h × 1, 3
+    /// (alternating; six attempts try every pairing). The path file's `seed` names the kept
+    /// attempt (seed + k).
     #[arg(long, default_value_t = CANDIDATES_DEFAULT)]
     candidates: usize,
     /// Proposed method: the candidate ends with a straight approach of this length (m) along
@@ -197,7 +199,8 @@ pub struct PlannerOverrides {
     /// Trust region per CCIK step (rad).
     #[arg(long)]
     pub trust_region: Option<f64>,
-    /// Weight h of each step's risk in its objective while following the candidate.
+    /// Weight h of each step's risk in its objective while following the candidate (default
+    /// 3000; attempt k of `--candidates` uses h × 1, 3, 1, 3, …).
     #[arg(long)]
     pub risk_weight: Option<f64>,
     /// Weight (per rad²) of the pull towards the candidate's configurations while following it
@@ -211,11 +214,14 @@ pub struct PlannerOverrides {
     /// 2026-12-18: 41 of 50, none above). The same with `--model oracle`.
     #[arg(long, value_enum)]
     pub chain_normals: Option<NormalsArg>,
-    /// How each CCIK step's ∂μ/∂q is taken from the stochastic SDF (the bound never depends on
-    /// it): `rigid` = the rigid-body chain rule on the model's spatial gradient, −n̂ᵀJ_link(x)
-    /// with n̂ = ∇ₓμ/|∇ₓμ| (default; measured on the paper set with the shipped network: 44 of
-    /// 50 solved, none above its bound, mean Monte-Carlo risk 0.019), `model` = the model's
-    /// own ∂μ/∂q (the paper's form: 43, none above, 0.029). The same with `--model oracle`.
+    /// How each CCIK step's ∂μ/∂q is taken (each pair's μ and σ always come from the model,
+    /// and the bound never depends on the gradient): `geometry` = the rigid-body chain rule
+    /// −n̂ᵀJ_link(x) with n̂ the robot's exact link normal at the sensed centre (default;
+    /// measured on the paper set with the shipped network: 44 of 50 solved, none above its
+    /// bound, mean Monte-Carlo risk 0.014; no reverse pass through the network), `rigid` = the
+    /// same with n̂ = ∇ₓμ/|∇ₓμ| from the network (44, none above, 0.019), `model` = the model's
+    /// own ∂μ/∂q (the paper's form: 43, none above, 0.029). All three are the same with
+    /// `--model oracle`.
     #[arg(long, value_enum)]
     pub step_gradient: Option<GradientArg>,
 }
@@ -227,6 +233,8 @@ pub enum GradientArg {
     Rigid,
     /// The model's own ∂μ/∂q.
     Model,
+    /// −n̂ᵀJ_link(x), n̂ the robot's exact geometry's normal at the sensed centre.
+    Geometry,
 }
 
 impl GradientArg {
@@ -235,6 +243,7 @@ impl GradientArg {
         match self {
             GradientArg::Rigid => StepGradient::Rigid,
             GradientArg::Model => StepGradient::Model,
+            GradientArg::Geometry => StepGradient::Geometry,
         }
     }
 }
@@ -309,8 +318,9 @@ pub struct PathFile {
     /// link geometry, the default; `model`: the distance model's μ; `--chain-normals`).
     #[serde(default)]
     pub chain_normals: Option<String>,
-    /// Proposed: how the CCIK steps' ∂μ/∂q came from the model (`rigid`: the rigid-body chain
-    /// rule on its ∇ₓμ, the default; `model`: its own ∂μ/∂q; `--step-gradient`).
+    /// Proposed: how the CCIK steps' ∂μ/∂q were taken (`geometry`: the rigid-body chain rule
+    /// on the robot's exact link normals, the default; `rigid`: the same on the model's ∇ₓμ;
+    /// `model`: the model's own ∂μ/∂q; `--step-gradient`).
     #[serde(default)]
     pub step_gradient: Option<String>,
     /// Proposed, not solved: why the kept run of Alg. 1 stopped (`budget_spent`,

@@ -81,7 +81,7 @@ fn certified_plan_records_and_keeps_its_bound() {
             .unwrap();
     assert_eq!(v["risk_certified_by"], "exact_geometry", "{}", v["risk_certified_by"]);
     assert_eq!(v["chain_normals"], "geometry", "{}", v["chain_normals"]);
-    assert_eq!(v["step_gradient"], "rigid", "{}", v["step_gradient"]);
+    assert_eq!(v["step_gradient"], "geometry", "{}", v["step_gradient"]);
     let bound = v["risk_bound"].as_f64().unwrap();
     assert!(bound <= 0.1 + 1e-12, "bound {bound}");
     let r: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[

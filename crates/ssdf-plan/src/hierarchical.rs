@@ -33,10 +33,13 @@
 //!   get unit normals ∇ₓd by forward differences (+5 mm) of the robot's exact geometry
 //!   ([`ChainNormals::Geometry`], the default) or of the model's μ ([`ChainNormals::Model`])
 //!   on the spheres with a pair whose tail is ≥ 1e-7; the others are counted in full.
-//! * **Step gradients**: each kept pair's ∂μ/∂q in Prob. 2 comes from the stochastic SDF by
-//!   the rigid-body chain rule on its spatial gradient, −n̂ᵀJ_link(x) with n̂ = ∇ₓμ/|∇ₓμ|
-//!   from the same reverse pass ([`StepGradient::Rigid`], the default), or is the network's
-//!   own ∂μ/∂q ([`StepGradient::Model`]); the bound never depends on it.
+//! * **Step gradients**: each kept pair's ∂μ/∂q in Prob. 2 is the rigid-body chain rule
+//!   −n̂ᵀJ_link(x) with n̂ the unit normal of the robot's exact link geometry at the sensed
+//!   centre ([`StepGradient::Geometry`], the default: the robot's shape is known, the world's
+//!   is not), or with n̂ = ∇ₓμ/|∇ₓμ| from the network's reverse pass
+//!   ([`StepGradient::Rigid`]), or is the network's own ∂μ/∂q ([`StepGradient::Model`], the
+//!   paper's form); the pair's μ and σ always come from the stochastic SDF, and the bound
+//!   never depends on the gradient.
 //! * **Risk of the waypoint itself**: the network is re-evaluated at every new waypoint; the
 //!   waypoint's bound is, with Boole accounting, the larger of the linearised bound from its
 //!   step and the Boole sum of the fresh evaluation; with chain accounting, what the fresh
@@ -85,7 +88,8 @@ pub struct SafePlanSettings {
     /// (slack δ) rather than spend risk. Default 3000, measured with exact geometry on the
     /// paper set (both directions, 6 attempts): h = 300 / 1000 / 3000 / 10⁴ solved 47 / 47 / 49
     /// / 48 of 50 with mean Monte-Carlo risk 0.024 / 0.020 / 0.016 / 0.013 (at 10⁴ two
-    /// paths lag too far behind their candidate to converge).
+    /// paths lag too far behind their candidate to converge). [`plan_safe_candidates`] scales
+    /// it per attempt by [`ATTEMPT_RISK_WEIGHT_SCALES`] (× 1, 3, 1, 3, …).
     pub risk_weight: f64,
     /// h after the candidate's end, while the tip is driven onto the goal pose: small, so the
     /// steps converge on the goal (the chance constraint still caps their risk).
@@ -176,10 +180,43 @@ pub enum StepGradient {
     /// Monte-Carlo risk of the solved 0.019, against 43, none above and 0.029 with
     /// [`StepGradient::Model`]. A model that gives no ∇ₓμ (or one shorter than 0.1) falls
     /// back to its ∂μ/∂q; for exact distances (`--model oracle`) the two are the same.
-    #[default]
     Rigid,
     /// The model's own ∂μ/∂q (reverse mode through the encoding), the paper's form.
     Model,
+    /// The rigid-body chain rule on the robot's *known* geometry (the default): −n̂ᵀ J_k(x)
+    /// with n̂ the unit normal of link k's exact signed distance at the sensed centre, as
+    /// `--model oracle` computes its ∂d/∂q. The uncertainty is in the world, not in the robot:
+    /// the robot's shape is known (the network is trained from it), so the direction in which
+    /// a step moves a link away from a sensed sphere needs no learned model, while every
+    /// pair's μ and σ — hence every waypoint's risk and the reported bound — are still the
+    /// stochastic SDF's, fresh at every waypoint. It needs no reverse pass through the
+    /// network. Measured on the paper set with the shipped network (proposed alone,
+    /// 2026-12-18, `docs/RESULTS.md` point 4(m)): the same 44 of 50 solved as
+    /// [`StepGradient::Rigid`], none above its bound, mean Monte-Carlo risk of the solved
+    /// 0.014 (max 0.033) against 0.019 (max 0.069), Alg. 1 median / p95 0.24 / 2.02 s against
+    /// 0.27 / 2.70 s in back-to-back runs.
+    #[default]
+    Geometry,
+}
+
+/// [`StepGradient::Geometry`]: −n̂ᵀ J_link(x) with n̂ the unit gradient (central differences,
+/// ±1 µm) of the link's exact signed distance at `point_in_world`, or `None` where it is
+/// degenerate (|∇ₓd| < 0.1, e.g. at a kink of the union of shapes). `jac` is scratch.
+pub(crate) fn geometry_gradient(
+    robot: &RobotModel,
+    poses: &LinkPoses,
+    link: usize,
+    point_in_world: &Point3<f64>,
+    jac: &mut Matrix6xX<f64>,
+) -> Option<Vec<f64>> {
+    let h = 1e-6;
+    let dx: [f64; 3] = std::array::from_fn(|axis| {
+        let (mut a, mut b) = (*point_in_world, *point_in_world);
+        a[axis] += h;
+        b[axis] -= h;
+        (robot.signed_distance(poses, link, &a) - robot.signed_distance(poses, link, &b)) / (2.0 * h)
+    });
+    rigid_gradient(robot, poses, link, point_in_world, Some(&dx), jac)
 }
 
 /// [`StepGradient::Rigid`]: −n̂ᵀ J_link(x) with n̂ = `dmean_dx` normalised, or `None` when the
@@ -250,7 +287,7 @@ impl Default for SafePlanSettings {
             candidate_weight: 30.0,
             step_reach_m: Some(STEP_REACH_M),
             chain_normals: ChainNormals::Geometry,
-            step_gradient: StepGradient::Rigid,
+            step_gradient: StepGradient::Geometry,
             // A looser duality gap than the solver's own default (1e-7): Alg. 1's objectives are
             // ~10–1000 (pose weights 1000 per m²), so 1e-5 is a relative 1e-6–1e-8, Δq moves
             // by ~1e-4 rad, and the risk of the returned Δq is still evaluated exactly (Boole
@@ -585,6 +622,11 @@ impl Planner<'_> {
                     }
                     kept.push((*si, mask, row));
                 }
+                if s.step_gradient == StepGradient::Geometry {
+                    // The network's reverse pass is not needed (`grad_of` keeps which pairs get
+                    // a gradient).
+                    grad_pairs.clear();
+                }
                 grad_pairs
             };
             self.model
@@ -617,6 +659,14 @@ impl Planner<'_> {
                                 )
                                 .unwrap_or_else(|| g.dq(p).to_vec()),
                                 StepGradient::Model => g.dq(p).to_vec(),
+                                StepGradient::Geometry => geometry_gradient(
+                                    self.robot,
+                                    poses,
+                                    self.links[j],
+                                    &Point3::from(self.spheres[*si].0),
+                                    &mut jac,
+                                )
+                                .unwrap_or_else(|| vec![0.0; n]),
                             },
                         ),
                     });
@@ -1304,6 +1354,26 @@ pub struct CandidateOptions<'a> {
 /// different problems: their union solved 38.
 pub const ATTEMPT_APPROACH_SCALES: [f64; 3] = [1.0, 1.5, 0.6];
 
+/// Attempt k of [`plan_safe_candidates`] runs Alg. 1 with the risk weight h
+/// ([`SafePlanSettings::risk_weight`]) times `ATTEMPT_RISK_WEIGHT_SCALES[k % 2]`: with the
+/// approach scales' period of 3, six attempts try every pairing of the three approach lengths
+/// and the two weights. The weight trades following the candidate against lowering the risk
+/// each step sees; which one a problem needs near its budget's edge differs from problem to
+/// problem. Chosen on 100 held-out generated problems (seeds 100..199, not the benchmark's
+/// 0..49), shipped network, 2026-12-18: alternating [1, 3] solved 47 and 48 of the two sets of
+/// 50 against 43 and 45 with one weight for all attempts ([1, 2], [1, 5] and [1, 10]: 46 of the
+/// first 50 each); on the paper set the same 44 of 50 (`docs/RESULTS.md` point 4(m)).
+pub const ATTEMPT_RISK_WEIGHT_SCALES: [f64; 2] = [1.0, 3.0];
+
+/// The settings attempt `k` of [`plan_safe_candidates`] runs Alg. 1 with: `settings` with the
+/// risk weight scaled by [`ATTEMPT_RISK_WEIGHT_SCALES`]`[k % 2]`.
+pub fn attempt_settings(settings: &SafePlanSettings, k: usize) -> SafePlanSettings {
+    SafePlanSettings {
+        risk_weight: settings.risk_weight * ATTEMPT_RISK_WEIGHT_SCALES[k % ATTEMPT_RISK_WEIGHT_SCALES.len()],
+        ..settings.clone()
+    }
+}
+
 /// Default sphere-radius inflation of the world the proposed planner's candidates are planned
 /// in (0.4 = radii × 1.4, the paper's 40 % baseline world): a candidate with clearance needs
 /// fewer risk-lowering corrections from Alg. 1. Measured with exact geometry on the paper set
@@ -1380,7 +1450,8 @@ pub struct CandidatesOutcome {
 /// Alg. 1 is local: a candidate whose approach to the goal is risky fails where another
 /// route may not. With `approach`, every attempt's candidate (the first included, planned
 /// with `seed`) is RRT-Connect to the pre-grasp state followed by the straight approach of
-/// [`crate::approach`], attempt k with the length scaled by [`ATTEMPT_APPROACH_SCALES`]`[k % 3]`;
+/// [`crate::approach`], attempt k with the length scaled by [`ATTEMPT_APPROACH_SCALES`]`[k % 3]`
+/// and Alg. 1's risk weight by [`ATTEMPT_RISK_WEIGHT_SCALES`]`[k % 2]` ([`attempt_settings`]);
 /// a candidate straight to the goal (`first`, or planned here with `seed`) is used only where
 /// the approach cannot be built or the first attempt finds no route to the pre-grasp state.
 /// An RRT-Connect run that times out ends the attempts. The first attempt runs alone; the
@@ -1447,8 +1518,8 @@ pub fn plan_safe_candidates(
         if out.status != crate::RrtStatus::Solved {
             return Attempt { rrt_status: out.status, candidate: None, extra, safe: 0.0 };
         }
-        let run =
-            plan_safe_certified(robot, model, certifier, spheres, noise_free, &out.path, tip, goal_pose, settings);
+        let sk = attempt_settings(settings, k);
+        let run = plan_safe_certified(robot, model, certifier, spheres, noise_free, &out.path, tip, goal_pose, &sk);
         let safe = run.total_time_s;
         let approach_m = states.as_ref().map(|(_, m)| *m);
         Attempt { rrt_status: out.status, candidate: Some((out.path, approach_m, run)), extra, safe }

@@ -530,7 +530,6 @@ fn rigid_step_gradient_equals_the_exact_one() {
         step_gradient: ssdf_plan::StepGradient::Model,
         ..Default::default()
     };
-    assert_eq!(SafePlanSettings::default().step_gradient, ssdf_plan::StepGradient::Rigid);
     let exact = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
     let spatial = SpatialOnly(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
     let s = SafePlanSettings { step_gradient: ssdf_plan::StepGradient::Rigid, ..base.clone() };
@@ -556,14 +555,86 @@ fn rigid_step_gradient_equals_the_exact_one() {
     assert!(!same_path(&blind.path, &exact.path, 1e-5), "the zero ∂μ/∂q should change the plan");
 }
 
+/// A distance model that knows μ and σ exactly (the oracle's) and refuses to give any
+/// gradient: what `StepGradient::Geometry` needs — it must not ask the model for one.
+struct ValuesOnly(OracleDistance);
+
+impl ssdf_model::DistanceModel for ValuesOnly {
+    fn link_names(&self) -> &[String] {
+        self.0.link_names()
+    }
+    fn dof(&self) -> usize {
+        self.0.dof()
+    }
+    fn eval_points(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        out: &mut ssdf_model::DistanceEval,
+    ) -> Result<(), ssdf_model::ModelError> {
+        self.0.eval_points(q, points, out)?;
+        out.dmean_dq.iter_mut().for_each(|v| *v = f64::NAN);
+        Ok(())
+    }
+    fn eval_pair_jacobians(
+        &self,
+        _q: &[f64],
+        _points: &[[f64; 3]],
+        pairs: &[(usize, usize)],
+        _out: &mut ssdf_model::DistanceEval,
+        _grads: &mut ssdf_model::PairGradients,
+    ) -> Result<(), ssdf_model::ModelError> {
+        panic!("StepGradient::Geometry asked the model for {} pair gradients", pairs.len());
+    }
+}
+
+/// `StepGradient::Geometry` (the default) builds each step's ∂μ/∂q from the robot's exact link
+/// normal at the sensed centre and its kinematics, −n̂ᵀJ_link(x), and asks the model only for μ
+/// and σ. Given a model with exact μ and σ and no gradients at all, it must reproduce the plan
+/// that the oracle's own analytic ∂d/∂q gives (an independent code path, checked against
+/// finite differences in q in `oracle.rs`): the same path and bound. A wrong link, point, sign
+/// or Jacobian in the geometric form breaks the comparison; a request for model gradients
+/// panics in the wrapper.
+#[test]
+fn geometry_step_gradient_equals_the_exact_one() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(3, |_| true);
+    let base = SafePlanSettings {
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        direction: ssdf_plan::PlanDirection::Reverse,
+        step_gradient: ssdf_plan::StepGradient::Model,
+        ..Default::default()
+    };
+    assert_eq!(SafePlanSettings::default().step_gradient, ssdf_plan::StepGradient::Geometry);
+    let exact = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let values = ValuesOnly(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
+    let s = SafePlanSettings { step_gradient: ssdf_plan::StepGradient::Geometry, ..base.clone() };
+    let geometry = plan_safe(&robot, &values, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    eprintln!(
+        "exact ∂d/∂q: {:?} bound {:.6} ({} waypoints); geometry normals: {:?} bound {:.6} ({})",
+        exact.status,
+        exact.risk_bound,
+        exact.path.len(),
+        geometry.status,
+        geometry.risk_bound,
+        geometry.path.len()
+    );
+    assert_eq!(exact.status, SafePlanStatus::Solved);
+    assert_eq!(geometry.status, exact.status);
+    assert!(same_path(&geometry.path, &exact.path, 1e-5), "paths differ: {:?} vs {:?}", geometry.path, exact.path);
+    assert!((geometry.risk_bound - exact.risk_bound).abs() <= 1e-6 * exact.risk_bound.max(1e-12));
+    assert!(exact.risk_bound > 1e-4, "the problem should carry real risk");
+}
+
 /// `plan_safe_candidates` runs the attempts after the first two at a time; the outcome must be
 /// what running them one after the other gives (an independent reference built here from the
 /// public pieces: attempt k = RRT-Connect with seed + k to the pre-grasp state of the approach
-/// scaled by `ATTEMPT_APPROACH_SCALES[k % 3]`, then Alg. 1): the first solved attempt in
-/// order, else the partial path ending nearest the goal, with the same attempt count, seed,
-/// path, bound and per-attempt failures. Exact geometry, Δ = 0.02 (tight: measured, problem 3's
-/// second and third attempts both solve it — they run together, and the second must be kept —,
-/// problem 9 is solved only by its sixth attempt and problem 4 by none).
+/// scaled by `ATTEMPT_APPROACH_SCALES[k % 3]`, then Alg. 1 with the risk weight scaled by
+/// `ATTEMPT_RISK_WEIGHT_SCALES[k % 2]`): the first solved attempt in order, else the partial
+/// path ending nearest the goal, with the same attempt count, seed, path, bound and
+/// per-attempt failures. Exact geometry, Δ = 0.02 (tight: measured, problem 3's second and
+/// third attempts both solve it — they run together, and the second must be kept —, problems
+/// 9 and 4 are solved by none). Fails when a pair's results are taken in the wrong order, and
+/// when the attempts ignore the risk-weight schedule.
 #[test]
 fn concurrent_attempts_equal_sequential_ones() {
     use rand::SeedableRng;
@@ -618,6 +689,11 @@ fn concurrent_attempts_equal_sequential_ones() {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(k as u64);
             let cand = ssdf_plan::plan_to_approach(&robot, &world, &p.start, &states, &rrt, &mut rng);
             assert_eq!(cand.status, RrtStatus::Solved);
+            // Attempt k's risk weight: h × [1, 3][k % 2].
+            let sk = SafePlanSettings {
+                risk_weight: s.risk_weight * ssdf_plan::ATTEMPT_RISK_WEIGHT_SCALES[k % 2],
+                ..s.clone()
+            };
             let out = ssdf_plan::plan_safe_certified(
                 &robot,
                 &oracle,
@@ -627,7 +703,7 @@ fn concurrent_attempts_equal_sequential_ones() {
                 &cand.path,
                 tip,
                 &goal_pose,
-                &s,
+                &sk,
             );
             failures.extend(out.failure);
             let solved = out.status == SafePlanStatus::Solved;
