@@ -109,6 +109,36 @@ fn collision_checker_agrees_with_brute_force() {
     }
 }
 
+/// The same check in a dense cloud of 3000 small spheres around the arm's workspace (many per
+/// grid cell, each filed in several), with the table as well.
+#[test]
+fn collision_checker_agrees_with_brute_force_in_a_dense_cloud() {
+    use rand::Rng;
+    let p = &problems(1)[0];
+    let robot = RobotModel::fetch();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let spheres: Vec<([f64; 3], f64)> = (0..3000)
+        .map(|_| {
+            let c = [rng.gen_range(0.2..1.0), rng.gen_range(-0.5..0.5), rng.gen_range(0.5..1.3)];
+            (c, rng.gen_range(0.003..0.012))
+        })
+        .collect();
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    let mut q = vec![0.0; 8];
+    let mut poses = robot.new_poses();
+    let (mut free, mut total) = (0, 0);
+    for _ in 0..1_000 {
+        robot.sample_configuration(&mut rng, &mut q);
+        robot.fk(&q, &mut poses).unwrap();
+        let fast = world.state_valid(&robot, &poses);
+        assert_eq!(fast, world.state_valid_brute_force(&robot, &poses), "q={q:?}");
+        free += fast as usize;
+        total += 1;
+    }
+    note(&format!("dense cloud: {free} of {total} random states free"));
+    assert!(free > 50 && free < total - 50);
+}
+
 #[test]
 fn problem_files_round_trip_and_reject_bad_input() {
     let p = &problems(1)[0];
