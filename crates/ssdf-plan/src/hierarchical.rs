@@ -194,7 +194,8 @@ pub enum StepGradient {
     /// 2026-12-18, `docs/RESULTS.md` point 4(m)): the same 44 of 50 solved as
     /// [`StepGradient::Rigid`], none above its bound, mean Monte-Carlo risk of the solved
     /// 0.014 (max 0.033) against 0.019 (max 0.069), Alg. 1 median / p95 0.24 / 2.02 s against
-    /// 0.27 / 2.70 s in back-to-back runs.
+    /// 0.27 / 2.70 s in back-to-back runs; on 100 held-out generated problems (seeds
+    /// 100..199, with [`ATTEMPT_RISK_WEIGHT_SCALES`]) 95 solved against 89.
     #[default]
     Geometry,
 }
