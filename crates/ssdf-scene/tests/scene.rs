@@ -85,27 +85,40 @@ fn generator_respects_the_paper_perturbations_and_validity() {
     assert!(problems(8)[7] == set[7], "problem 7 differs when generated alone");
 }
 
+/// `states` random configurations checked by the grid checker and by the brute-force reference,
+/// which must agree; returns how many were free.
+fn free_states_agreeing_with_brute_force(
+    world: &CollisionWorld,
+    robot: &RobotModel,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    states: usize,
+    what: &str,
+) -> usize {
+    let mut q = vec![0.0; robot.dof()];
+    let mut poses = robot.new_poses();
+    let mut free = 0;
+    for _ in 0..states {
+        robot.sample_configuration(rng, &mut q);
+        robot.fk(&q, &mut poses).unwrap();
+        let fast = world.state_valid(robot, &poses);
+        assert_eq!(fast, world.state_valid_brute_force(robot, &poses), "q={q:?} {what}");
+        free += fast as usize;
+    }
+    note(&format!("{what}: {free} of {states} random states free"));
+    free
+}
+
 #[test]
 fn collision_checker_agrees_with_brute_force() {
     let p = &problems(1)[0];
     let robot = RobotModel::fetch();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut q = vec![0.0; 8];
-    let mut poses = robot.new_poses();
+    // 2 × 5000 = 10,000 random configurations in all.
     for inflation in [0.0, 0.4] {
         let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), inflation);
-        let (mut free, mut total) = (0, 0);
-        // 2 × 5000 = 10,000 random configurations in all.
-        for _ in 0..5_000 {
-            robot.sample_configuration(&mut rng, &mut q);
-            robot.fk(&q, &mut poses).unwrap();
-            let fast = world.state_valid(&robot, &poses);
-            assert_eq!(fast, world.state_valid_brute_force(&robot, &poses), "q={q:?} inflation {inflation}");
-            free += fast as usize;
-            total += 1;
-        }
-        note(&format!("inflation {inflation}: {free} of {total} random states free"));
-        assert!(free > 500 && free < total - 500);
+        let free =
+            free_states_agreeing_with_brute_force(&world, &robot, &mut rng, 5_000, &format!("inflation {inflation}"));
+        assert!(free > 500 && free < 5_000 - 500);
     }
 }
 
@@ -124,19 +137,8 @@ fn collision_checker_agrees_with_brute_force_in_a_dense_cloud() {
         })
         .collect();
     let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
-    let mut q = vec![0.0; 8];
-    let mut poses = robot.new_poses();
-    let (mut free, mut total) = (0, 0);
-    for _ in 0..1_000 {
-        robot.sample_configuration(&mut rng, &mut q);
-        robot.fk(&q, &mut poses).unwrap();
-        let fast = world.state_valid(&robot, &poses);
-        assert_eq!(fast, world.state_valid_brute_force(&robot, &poses), "q={q:?}");
-        free += fast as usize;
-        total += 1;
-    }
-    note(&format!("dense cloud: {free} of {total} random states free"));
-    assert!(free > 50 && free < total - 50);
+    let free = free_states_agreeing_with_brute_force(&world, &robot, &mut rng, 1_000, "dense cloud");
+    assert!(free > 50 && free < 1_000 - 50);
 }
 
 #[test]
