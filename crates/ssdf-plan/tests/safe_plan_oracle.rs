@@ -514,7 +514,7 @@ impl ssdf_model::DistanceModel for SpatialOnly {
     }
 }
 
-/// `StepGradient::Rigid` (the default) builds each step's ∂μ/∂q from the model's spatial
+/// `StepGradient::Rigid` (the default until point 4(m) of docs/RESULTS.md) builds each step's ∂μ/∂q from the model's spatial
 /// gradient and the robot's kinematics, −n̂ᵀJ_link(x). Given exact ∇ₓμ and nothing else, it
 /// must reproduce the plan that the oracle's own analytic ∂d/∂q gives (an independent code
 /// path, checked against finite differences in q in `oracle.rs`): the same path and bound.
