@@ -18,26 +18,44 @@ use crate::model_cmd::default_model_dir;
 /// Problem sets.
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum Set {
-    /// Generated tabletop problems with the paper's perturbations (seeds 0..count).
+    /// Generated tabletop problems with the paper's perturbations (seeds first..first + count).
     Paper,
     /// MotionBenchMaker table_pick (needs the shared problems or --mbm-dir).
     MbmTablePick,
     /// MotionBenchMaker table_under_pick.
     MbmTableUnderPick,
+    /// Problem files in a folder (`--problems`): every `*.json` there, in name order, as
+    /// `ssdf scene generate` and `ssdf scene import` write them (the built-in Fetch).
+    Dir,
+}
+
+/// The `--set` value's name, as typed.
+fn set_name(s: Set) -> String {
+    s.to_possible_value().map(|v| v.get_name().to_string()).unwrap_or_default()
 }
 
 /// Arguments of `ssdf bench`.
 ///
 /// Example: ssdf bench --set paper --count 50 --out results/paper
+///          ssdf bench --set paper --first 100 --count 100 --out results/held-out
 ///          ssdf bench --set mbm-table-pick --count 10 --mbm-dir ../shared/benchmarks/motionbenchmaker-fetch --out results/mbm
+///          ssdf bench --set dir --problems my-problems/ --out results/mine
 #[derive(Args)]
 pub struct BenchArgs {
     /// Problem set.
     #[arg(long, value_enum, default_value_t = Set::Paper)]
     set: Set,
-    /// Problems.
-    #[arg(long, default_value_t = 50)]
-    count: usize,
+    /// Problems (default 50; with `--set dir`, every file from `--first` on).
+    #[arg(long)]
+    count: Option<usize>,
+    /// The first problem: the paper set's generator seed, the MotionBenchMaker scene number − 1,
+    /// or the position in `--problems`' name order. `--first 100 --count 100` benchmarks
+    /// problems that the planner's defaults were never measured on (the paper set is 0..49).
+    #[arg(long, default_value_t = 0)]
+    first: usize,
+    /// With `--set dir`: the folder of problem files (`*.json`).
+    #[arg(long, value_name = "DIR")]
+    problems: Option<PathBuf>,
     /// Risk budget of the proposed planner.
     #[arg(long, default_value_t = 0.1)]
     risk: f64,
@@ -100,16 +118,28 @@ pub struct BenchArgs {
 
 /// Runs `ssdf bench`.
 pub fn run(a: BenchArgs) -> Result<()> {
-    if a.count == 0 || a.samples == 0 {
+    if a.count == Some(0) || a.samples == 0 {
         bail!("--count and --samples must be at least 1");
     }
     let robot = RobotModel::fetch();
+    // `--set dir`: every problem read (and checked) before anything runs or is written.
+    let loaded = match (a.set, &a.problems) {
+        (Set::Dir, Some(dir)) => Some(read_problem_dir(dir, a.first, a.count)?),
+        (Set::Dir, None) => bail!("--set dir needs --problems DIR (a folder of problem files)"),
+        (_, Some(_)) => bail!("--problems is read with --set dir only (got --set {})", set_name(a.set)),
+        (_, None) => None,
+    };
+    let count = match &loaded {
+        Some(l) => l.len(),
+        None => a.count.unwrap_or(50),
+    };
     let model: Option<Box<dyn DistanceModel>> = if a.no_proposed {
         None
     } else {
         let dir = a.model.clone().unwrap_or_else(default_model_dir);
         if dir.as_os_str() == "oracle" {
-            // Every set here senses with σ = 2 cm.
+            // The generated and MotionBenchMaker sets sense with σ = 2 cm; problem files with
+            // another σ get an oracle of their own below.
             Some(Box::new(OracleDistance::new(robot.clone(), 0.02)))
         } else {
             let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
@@ -120,7 +150,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let family = match a.set {
         Set::MbmTablePick => Some("table_pick_fetch"),
         Set::MbmTableUnderPick => Some("table_under_pick_fetch"),
-        Set::Paper => None,
+        Set::Paper | Set::Dir => None,
     };
     if let Some(f) = family {
         if !a.mbm_dir.join(f).is_dir() {
@@ -168,7 +198,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         bail!("--model-margin must be ≥ 0 m, got {}", settings.model_margin_m);
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
-    let bar = ProgressBar::new(a.count as u64);
+    let bar = ProgressBar::new(count as u64);
     bar.set_style(
         ProgressStyle::with_template("bench [{bar:30}] {pos}/{len} problems ({eta} left)")
             .expect("template")
@@ -176,13 +206,16 @@ pub fn run(a: BenchArgs) -> Result<()> {
     );
     let t0 = Instant::now();
     let mut rows = Vec::new();
-    for i in 0..a.count {
-        let problem: Problem = match family {
-            None => match generate(&robot, i as u64, &GeneratorSettings::default()) {
+    let oracle = a.model.as_deref() == Some(std::path::Path::new("oracle"));
+    for n in 0..count {
+        let i = a.first + n;
+        let problem: Problem = match (family, &loaded) {
+            (_, Some(l)) => l[n].clone(),
+            (None, None) => match generate(&robot, i as u64, &GeneratorSettings::default()) {
                 GenerateOutcome::Generated(p, _) => *p,
                 GenerateOutcome::Failed { last_reason, .. } => bail!("generator seed {i}: {last_reason}"),
             },
-            Some(f) => {
+            (Some(f), None) => {
                 let d = a.mbm_dir.join(f);
                 from_mbm(
                     &robot,
@@ -194,15 +227,17 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 )?
             }
         };
-        let new = run_problem(&robot, model.as_deref(), &problem, &settings);
+        let own_oracle: Option<Box<dyn DistanceModel>> = (oracle && problem.sensing.sigma_m() != 0.02)
+            .then(|| Box::new(OracleDistance::new(robot.clone(), problem.sensing.sigma_m())) as Box<dyn DistanceModel>);
+        let new = run_problem(&robot, own_oracle.as_deref().or(model.as_deref()), &problem, &settings);
         if !std::io::stderr().is_terminal() {
             // No progress bar without a terminal (logs, CI): one line per problem instead.
             let brief: Vec<String> =
                 new.iter().map(|r| format!("{} {} {:.3}", r.method, r.status, r.mc_risk)).collect();
             eprintln!(
                 "[{}/{}] {} ({:.0} s): {}",
-                i + 1,
-                a.count,
+                n + 1,
+                count,
                 problem.name,
                 t0.elapsed().as_secs_f64(),
                 brief.join(", ")
@@ -213,9 +248,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     let header = format!(
-        "Set `{:?}`, {} problems, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, risk certified by {}, up to {} candidates, approach {} m, candidate inflation {}; {:.0} s in all on this machine.",
-        a.set,
-        a.count,
+        "Set `{}`{}, {} problems{}, Δ = {}, {} Monte-Carlo samples per path, seed {}; built-in Fetch; proposed: model {}, model margin {} m, {:?} risk accounting, risk certified by {}, up to {} candidates, approach {} m, candidate inflation {}; {:.0} s in all on this machine.",
+        set_name(a.set),
+        a.problems.as_ref().map_or(String::new(), |d| format!(" ({})", d.display())),
+        count,
+        if a.first > 0 { format!(" from number {}", a.first) } else { String::new() },
         a.risk,
         a.samples,
         a.seed,
@@ -251,4 +288,43 @@ pub fn run(a: BenchArgs) -> Result<()> {
         t0.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// The problem files of `--set dir`: every `*.json` in `dir`, in name order, from position
+/// `first`, at most `count`; each read and checked (a file that is not a problem of the
+/// built-in Fetch is an error naming it).
+fn read_problem_dir(dir: &std::path::Path, first: usize, count: Option<usize>) -> Result<Vec<Problem>> {
+    let entries =
+        std::fs::read_dir(dir).with_context(|| format!("--problems {}: cannot read the folder", dir.display()))?;
+    let mut files: Vec<PathBuf> = Vec::new();
+    for e in entries {
+        let p = e.with_context(|| format!("--problems {}", dir.display()))?.path();
+        if p.is_file() && p.extension().is_some_and(|x| x == "json") {
+            files.push(p);
+        }
+    }
+    files.sort();
+    if files.is_empty() {
+        bail!("--problems {}: no problem files (*.json) there", dir.display());
+    }
+    if first >= files.len() {
+        bail!("--first {first}: --problems {} holds {} problem files", dir.display(), files.len());
+    }
+    let take = count.unwrap_or(usize::MAX);
+    files
+        .iter()
+        .skip(first)
+        .take(take)
+        .map(|f| {
+            let p = Problem::read(f).context("--problems")?;
+            if p.robot != ssdf_scene::RobotSpec::fetch() {
+                bail!(
+                    "{}: robot {:?}; `ssdf bench` plans for the built-in Fetch (plan other robots with `ssdf plan`)",
+                    f.display(),
+                    p.robot
+                );
+            }
+            Ok(p)
+        })
+        .collect()
 }

@@ -55,6 +55,7 @@ enum Command {
     ///
     /// Example: ssdf bench --set paper --count 50 --out bench/
     ///          ssdf bench --set mbm-table-pick --count 10 --samples 5000 --out bench-mbm/
+    ///          ssdf bench --set dir --problems my-problems/ --out bench-mine/
     Bench(bench_cmd::BenchArgs),
     /// Monte-Carlo collision risk of a planned path.
     ///

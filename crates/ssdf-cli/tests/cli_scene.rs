@@ -144,3 +144,64 @@ fn bench_writes_its_outputs() {
     assert!(!bad.exists(), "no output folder for refused settings");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn bench_reads_a_folder_of_problems() {
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-bench-dir-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let set = dir.join("set");
+    ok(&ssdf(&["scene", "generate", "--seed", "7", "--count", "2", "--out", set.to_str().unwrap()]));
+    std::fs::write(set.join("notes.txt"), "not a problem").unwrap();
+    let name = |f: &str| -> String {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(set.join(f)).unwrap()).unwrap();
+        v["name"].as_str().unwrap().to_string()
+    };
+    let rows = |out: &std::path::Path| -> Vec<Vec<String>> {
+        std::fs::read_to_string(out.join("raw.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(str::to_string).collect())
+            .collect()
+    };
+    let bench = |extra: &[&str], out: &std::path::Path| {
+        let mut args = vec!["bench", "--no-proposed", "--samples", "300"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        ssdf(&args)
+    };
+    // Every *.json in name order (the .txt is not a problem), from --first on.
+    let all = dir.join("all");
+    ok(&bench(&["--set", "dir", "--problems", set.to_str().unwrap()], &all));
+    let r = rows(&all);
+    assert_eq!(r.len(), 2 * 4, "two problems × four baselines");
+    assert_eq!(r[0][0], name("problem_0007.json"));
+    assert_eq!(r[4][0], name("problem_0008.json"));
+    let second = dir.join("second");
+    ok(&bench(&["--set", "dir", "--problems", set.to_str().unwrap(), "--first", "1"], &second));
+    assert_eq!(rows(&second).iter().map(|r| r[0].clone()).collect::<Vec<_>>(), vec![name("problem_0008.json"); 4]);
+    // `--set paper --first 8` generates the same problem in process: the same baseline paths.
+    let gen = dir.join("gen");
+    ok(&bench(&["--set", "paper", "--first", "8", "--count", "1"], &gen));
+    let (a, b) = (rows(&gen), rows(&second));
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x[..6], y[..6], "problem, method, status, success, tip and joint path length");
+    }
+    // Bad input: a clear error naming it, nothing written.
+    let out = dir.join("refused");
+    fails_with(&bench(&["--set", "dir", "--problems", dir.join("none").to_str().unwrap()], &out), "none");
+    fails_with(&bench(&["--set", "dir"], &out), "--problems");
+    fails_with(&bench(&["--set", "paper", "--problems", set.to_str().unwrap()], &out), "--set dir");
+    fails_with(&bench(&["--set", "dir", "--problems", set.to_str().unwrap(), "--first", "2"], &out), "--first 2");
+    let bad = dir.join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    std::fs::write(bad.join("broken.json"), "{\"format\": ").unwrap();
+    fails_with(&bench(&["--set", "dir", "--problems", bad.to_str().unwrap()], &out), "broken.json");
+    let mut p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(set.join("problem_0007.json")).unwrap()).unwrap();
+    p["robot"] = serde_json::json!({"kind": "urdf", "path": "/nowhere/robot.urdf"});
+    std::fs::write(bad.join("broken.json"), serde_json::to_string(&p).unwrap()).unwrap();
+    fails_with(&bench(&["--set", "dir", "--problems", bad.to_str().unwrap()], &out), "built-in Fetch");
+    assert!(!out.exists(), "no output folder for refused input");
+    std::fs::remove_dir_all(&dir).ok();
+}
