@@ -29,6 +29,10 @@ pub enum Set {
     Dir,
 }
 
+/// Sensing noise σ (m) of the built-in sets: the generator's default (the paper's 2 cm) and the
+/// one MotionBenchMaker scenes are imported with.
+const BUILT_IN_SIGMA_M: f64 = 0.02;
+
 /// The `--set` value's name, as typed.
 fn set_name(s: Set) -> String {
     s.to_possible_value().map(|v| v.get_name().to_string()).unwrap_or_default()
@@ -140,10 +144,21 @@ pub fn run(a: BenchArgs) -> Result<()> {
         if dir.as_os_str() == "oracle" {
             // The generated and MotionBenchMaker sets sense with σ = 2 cm; problem files with
             // another σ get an oracle of their own below.
-            Some(Box::new(OracleDistance::new(robot.clone(), 0.02)))
+            Some(Box::new(OracleDistance::new(robot.clone(), BUILT_IN_SIGMA_M)))
         } else {
             let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
             let m = m.for_robot(&robot)?;
+            // Every problem's σ against the model's, before anything runs: the generated and
+            // MotionBenchMaker sets sense with σ = 2 cm, problem files with their own.
+            match &loaded {
+                Some(l) => {
+                    for p in l {
+                        m.check_sigma(p.sensing.sigma_m())
+                            .with_context(|| format!("--model {} with problem {}", dir.display(), p.name))?;
+                    }
+                }
+                None => m.check_sigma(BUILT_IN_SIGMA_M).with_context(|| format!("--model {}", dir.display()))?,
+            }
             Some(Box::new(m))
         }
     };
@@ -211,23 +226,26 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let i = a.first + n;
         let problem: Problem = match (family, &loaded) {
             (_, Some(l)) => l[n].clone(),
-            (None, None) => match generate(&robot, i as u64, &GeneratorSettings::default()) {
-                GenerateOutcome::Generated(p, _) => *p,
-                GenerateOutcome::Failed { last_reason, .. } => bail!("generator seed {i}: {last_reason}"),
-            },
+            (None, None) => {
+                match generate(&robot, i as u64, &GeneratorSettings { sigma_m: BUILT_IN_SIGMA_M, ..Default::default() })
+                {
+                    GenerateOutcome::Generated(p, _) => *p,
+                    GenerateOutcome::Failed { last_reason, .. } => bail!("generator seed {i}: {last_reason}"),
+                }
+            }
             (Some(f), None) => {
                 let d = a.mbm_dir.join(f);
                 from_mbm(
                     &robot,
                     &d.join(format!("scene{:04}.yaml", i + 1)),
                     &d.join(format!("request{:04}.yaml", i + 1)),
-                    0.02,
+                    BUILT_IN_SIGMA_M,
                     &CoveringSettings::default(),
                     i as u64,
                 )?
             }
         };
-        let own_oracle: Option<Box<dyn DistanceModel>> = (oracle && problem.sensing.sigma_m() != 0.02)
+        let own_oracle: Option<Box<dyn DistanceModel>> = (oracle && problem.sensing.sigma_m() != BUILT_IN_SIGMA_M)
             .then(|| Box::new(OracleDistance::new(robot.clone(), problem.sensing.sigma_m())) as Box<dyn DistanceModel>);
         let new = run_problem(&robot, own_oracle.as_deref().or(model.as_deref()), &problem, &settings);
         if !std::io::stderr().is_terminal() {

@@ -466,6 +466,8 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         } else {
             let m = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
             let m = m.for_robot(&robot)?;
+            m.check_sigma(p.sensing.sigma_m())
+                .with_context(|| format!("--model {} with --problem {}", model_dir.display(), a.problem.display()))?;
             Box::new(m)
         };
         let tip = robot.tip_link().or_else(|| p.goal_pose.as_ref().and_then(|g| robot.link_index(&g.link).ok()));

@@ -121,3 +121,47 @@ fn certified_plan_records_and_keeps_its_bound() {
     assert_eq!(v["step_gradient"], "model");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The shipped network was trained for σ = 2 cm (its `config.json` records its dataset's σ): a
+/// problem sensed with another σ is refused, naming both, before anything is written; the exact
+/// geometry (`--model oracle`) takes the problem's own σ and plans it.
+#[test]
+fn a_network_refuses_a_problem_with_another_sensing_sigma() {
+    let dir = std::env::temp_dir().join(format!("ssdf-cli-sigma-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let set = dir.join("set");
+    // (The generator finds no grasp safe enough at σ = 3 cm: a 2 cm problem, its sensing edited.)
+    ok(&ssdf(&["scene", "generate", "--seed", "4", "--count", "1", "--out", set.to_str().unwrap()]));
+    let problem = set.join("problem_0004.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&problem).unwrap()).unwrap();
+    v["sensing"]["sigma_m"] = serde_json::json!(0.03);
+    std::fs::write(&problem, serde_json::to_string(&v).unwrap()).unwrap();
+    assert_eq!(Problem::read(&problem).unwrap().sensing.sigma_m(), 0.03, "setup: the problem's σ");
+    let out = dir.join("path.json");
+    let (ps, os) = (problem.to_str().unwrap(), out.to_str().unwrap());
+    let config: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/fetch/config.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let trained = config["dataset"]["settings"]["sigma_m"].as_f64().unwrap();
+    assert_eq!(trained, 0.02);
+    let refused = ssdf(&["plan", "--problem", ps, "--out", os]);
+    fails_with(&refused, "σ = 0.03 m");
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains(&format!("σ = {trained} m")), "{err}");
+    assert!(!out.exists(), "no path file for a refused problem");
+    let bench_out = dir.join("bench");
+    fails_with(
+        &ssdf(&["bench", "--set", "dir", "--problems", set.to_str().unwrap(), "--out", bench_out.to_str().unwrap()]),
+        "σ = 0.03 m",
+    );
+    assert!(!bench_out.exists(), "no benchmark folder for a refused problem");
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&ssdf(&["plan", "--problem", ps, "--model", "oracle", "--out", os, "--json"])))
+            .unwrap();
+    assert!(v["status"].is_string());
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -198,6 +198,30 @@ impl NeuralSdf {
         Ok(self)
     }
 
+    /// The sensing noise σ (m) the model was trained for: its dataset's noisy samples are
+    /// N(d, σ²) (§IV-A), so its σ head predicts that noise (plus its own error) and nothing else.
+    pub fn trained_sigma_m(&self) -> f64 {
+        self.config.dataset.settings.sigma_m
+    }
+
+    /// Checks that a problem senses with the σ the model was trained for
+    /// ([`NeuralSdf::trained_sigma_m`], to 1e-9 m): with another σ every risk the model
+    /// predicts, hence the planner's bound, is the wrong noise's.
+    pub fn check_sigma(&self, sigma_m: f64) -> Result<(), ModelError> {
+        let trained = self.trained_sigma_m();
+        if (trained - sigma_m).abs() > 1e-9 {
+            return Err(ModelError::Format {
+                path: "model".into(),
+                message: format!(
+                    "trained for sensing noise σ = {trained} m, but the problem senses with σ = {sigma_m} m: its risks \
+                     would be those of the wrong noise (plan with `--model oracle`, or train a model on \
+                     `ssdf dataset --sigma {sigma_m}`)"
+                ),
+            });
+        }
+        Ok(())
+    }
+
     /// Checks that the model was trained for this robot: same planning-group joints and the
     /// model's links are the robot's distance links, in order.
     pub fn check_robot(&self, robot: &RobotModel) -> Result<(), ModelError> {
