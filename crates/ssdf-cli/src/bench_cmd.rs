@@ -25,7 +25,7 @@ pub enum Set {
     /// MotionBenchMaker table_under_pick.
     MbmTableUnderPick,
     /// Problem files in a folder (`--problems`): every `*.json` there, in name order, as
-    /// `ssdf scene generate` and `ssdf scene import` write them (the built-in Fetch).
+    /// `ssdf scene generate` and `ssdf scene from-mbm` write them (the built-in Fetch).
     Dir,
 }
 
@@ -41,7 +41,7 @@ fn set_name(s: Set) -> String {
 /// Arguments of `ssdf bench`.
 ///
 /// Example: ssdf bench --set paper --count 50 --out results/paper
-///          ssdf bench --set paper --first 100 --count 100 --out results/held-out
+///          ssdf bench --set paper --first 200 --count 100 --out results/held-out
 ///          ssdf bench --set mbm-table-pick --count 10 --mbm-dir ../shared/benchmarks/motionbenchmaker-fetch --out results/mbm
 ///          ssdf bench --set dir --problems my-problems/ --out results/mine
 #[derive(Args)]
@@ -53,8 +53,8 @@ pub struct BenchArgs {
     #[arg(long)]
     count: Option<usize>,
     /// The first problem: the paper set's generator seed, the MotionBenchMaker scene number − 1,
-    /// or the position in `--problems`' name order. `--first 100 --count 100` benchmarks
-    /// problems that the planner's defaults were never measured on (the paper set is 0..49).
+    /// or the position in `--problems`' name order. `--first 200 --count 100` benchmarks
+    /// generated problems outside the paper set (0..49) that no default was chosen on.
     #[arg(long, default_value_t = 0)]
     first: usize,
     /// With `--set dir`: the folder of problem files (`*.json`).
