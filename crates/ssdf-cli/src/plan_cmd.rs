@@ -171,7 +171,9 @@ pub struct PlanArgs {
     /// RRT-Connect candidate (seed + k) ending with the straight approach at 1, 1.5, 0.6 × the
     /// `--approach` length (repeating), and runs Alg. 1 on it with the risk weight h × 1, 3
     /// (alternating; six attempts try every pairing). The path file's `seed` names the kept
-    /// attempt (seed + k).
+    /// attempt (seed + k). More attempts trade time for success: with the shipped network on
+    /// 250 generated problems 4 / 6 / 8 / 12 attempts solved 221 / 227 / 230 / 232, the
+    /// paper set's p95 2.2 / 3.2 / 4.3 / 6.6 s (docs/RESULTS.md point 4(m)).
     #[arg(long, default_value_t = CANDIDATES_DEFAULT)]
     candidates: usize,
     /// Proposed method: the candidate ends with a straight approach of this length (m) along
