@@ -9,6 +9,7 @@ mod model_cmd;
 mod plan_cmd;
 mod risk_cmd;
 mod robot_cmd;
+mod scene_cloud;
 mod scene_cmd;
 mod train_cmd;
 

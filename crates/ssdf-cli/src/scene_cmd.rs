@@ -79,6 +79,12 @@ pub enum SceneCommand {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Turn a depth sensor's point cloud (PLY, PCD, XYZ text) into a problem: one sensed
+    /// sphere per occupied voxel cell (at the centroid of its points, reaching every one of
+    /// them), noise-free obstacles from a MoveIt scene, start and goal (or a goal pose by IK).
+    ///
+    /// Example: ssdf scene from-cloud --cloud scan.ply --noise-free table.yaml --goal-pose 0.7,0,0.9,0,0,0,1 --out p.json
+    FromCloud(Box<crate::scene_cloud::FromCloudArgs>),
     /// Check a problem: start/goal validity, sphere count, clearance to the true geometry.
     ///
     /// Example: ssdf scene check p.json --json
@@ -220,6 +226,7 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             p.write(&out)?;
             eprintln!("wrote {} ({} sensed spheres)", out.display(), p.sensed_spheres.len());
         }
+        SceneCommand::FromCloud(args) => crate::scene_cloud::run_from_cloud(*args)?,
         SceneCommand::Check { file, json } => {
             let (p, robot) = load_problem(&file)?;
             let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);
@@ -250,10 +257,14 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
                     ("start", out.start_valid, &out.start_contact, scl),
                     ("goal", out.goal_valid, &out.goal_contact, gcl),
                 ] {
+                    let clearance = if p.true_geometry.is_empty() {
+                        "no true geometry in this problem".to_string()
+                    } else {
+                        format!("clearance to the true objects {cl:.3} m")
+                    };
                     println!(
-                        "  {what}: {} (clearance to the true objects {:.3} m)",
+                        "  {what}: {} ({clearance})",
                         if ok { "valid".to_string() } else { format!("IN COLLISION: {}", c.as_deref().unwrap_or("")) },
-                        cl
                     );
                 }
             }

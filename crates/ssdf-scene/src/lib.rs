@@ -2,8 +2,9 @@
 //!
 //! The world the robot plans in (§V-B): obstacles (noise-free ones such as the table, and sensed
 //! ones seen only through noisy spheres), the sensing model, problems and their files, the
-//! MotionBenchMaker loader, collision checking, IK and the tabletop generator.
+//! MotionBenchMaker loader, point clouds, collision checking, IK and the tabletop generator.
 
+pub mod cloud;
 pub mod collision;
 pub mod covering;
 mod error;
@@ -13,6 +14,7 @@ pub mod mbm;
 pub mod primitives;
 pub mod problem;
 
+pub use cloud::{parse_cloud, read_cloud, sense_cloud, Cloud, CloudFormat, CloudSettings, CloudStats};
 pub use collision::{densify, segment_steps, CollisionWorld, Contact, MOTION_RESOLUTION};
 pub use covering::{cover, Covering, CoveringSettings};
 pub use error::SceneError;

@@ -1,0 +1,857 @@
+//! Point clouds as sensed spheres: a depth sensor's cloud (PLY, PCD or XYZ text) becomes the
+//! "point-cloud-like set of noisy spheres" the planner sees (§V-B: the sensed obstacles are
+//! spheres whose centres are observed with N(0, σ²I₃) noise).
+//!
+//! [`read_cloud`] reads the points; [`sense_cloud`] moves them into the robot's base frame,
+//! crops them, drops the returns of the noise-free obstacles (the table the scene file already
+//! models exactly), bins the rest into a uniform voxel grid and puts one sphere on each occupied
+//! voxel: centred at the centroid of its points, with a radius that reaches every one of them
+//! plus a surface margin (the surface between samples). Each sphere therefore covers every
+//! point it was made from; its centre is what the sensor observed, and the problem's sensing
+//! model says how far the true surface may be from it.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{field_err, SceneError};
+use crate::primitives::{Obstacle, Pose};
+use crate::problem::SensedSphere;
+
+/// Point cloud file formats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CloudFormat {
+    /// From the file name's extension: `.ply`, `.pcd`, or `.xyz` / `.txt` / `.csv` / `.pts`.
+    Auto,
+    /// Stanford PLY: `ascii`, `binary_little_endian` or `binary_big_endian`; the `vertex`
+    /// element's `x`, `y`, `z` properties (any numeric type; other properties and elements are
+    /// skipped).
+    Ply,
+    /// PCL's PCD (v0.7): `DATA ascii` or `binary` with fields `x`, `y`, `z` (`binary_compressed`
+    /// is refused with a message).
+    Pcd,
+    /// Text, one point per line: the first three numbers (separated by spaces, tabs or commas)
+    /// are x, y, z; further columns are ignored; `#` starts a comment; a first line that is not
+    /// numeric is taken as a header.
+    Xyz,
+}
+
+/// Points read from a cloud file.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Cloud {
+    /// Points with three finite coordinates (the file's frame, metres).
+    pub points: Vec<[f64; 3]>,
+    /// Points skipped because a coordinate was NaN or infinite (PCL's and most depth drivers'
+    /// marker of a pixel without a return).
+    pub invalid: usize,
+}
+
+fn parse_err(context: &str, message: impl Into<String>) -> SceneError {
+    SceneError::Parse { path: context.to_string(), message: message.into() }
+}
+
+/// Reads a point cloud file (see [`CloudFormat`]).
+pub fn read_cloud(path: &Path, format: CloudFormat) -> Result<Cloud, SceneError> {
+    let p = path.display().to_string();
+    let format = match format {
+        CloudFormat::Auto => {
+            let ext = path.extension().map(|e| e.to_string_lossy().to_lowercase()).unwrap_or_default();
+            match ext.as_str() {
+                "ply" => CloudFormat::Ply,
+                "pcd" => CloudFormat::Pcd,
+                "xyz" | "txt" | "csv" | "pts" => CloudFormat::Xyz,
+                _ => {
+                    return Err(parse_err(
+                        &p,
+                        format!(
+                            "cannot tell the point cloud format from the extension '{ext}' (known: .ply, .pcd, .xyz, \
+                             .txt, .csv, .pts; or name the format)"
+                        ),
+                    ))
+                }
+            }
+        }
+        f => f,
+    };
+    let bytes = std::fs::read(path).map_err(|source| SceneError::Io { path: p.clone(), source })?;
+    parse_cloud(&bytes, format, &p)
+}
+
+/// Parses a point cloud from bytes (`format` must not be [`CloudFormat::Auto`]; `context`
+/// names the input in errors).
+pub fn parse_cloud(bytes: &[u8], format: CloudFormat, context: &str) -> Result<Cloud, SceneError> {
+    let mut cloud = Cloud::default();
+    let mut push = |x: f64, y: f64, z: f64| {
+        if x.is_finite() && y.is_finite() && z.is_finite() {
+            cloud.points.push([x, y, z]);
+        } else {
+            cloud.invalid += 1;
+        }
+    };
+    match format {
+        CloudFormat::Auto => return Err(parse_err(context, "the point cloud format must be named")),
+        CloudFormat::Ply => parse_ply(bytes, context, &mut push)?,
+        CloudFormat::Pcd => parse_pcd(bytes, context, &mut push)?,
+        CloudFormat::Xyz => parse_xyz(bytes, context, &mut push)?,
+    }
+    Ok(cloud)
+}
+
+/// A scalar type of PLY / PCD data.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Scalar {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    I64,
+    U64,
+    F32,
+    F64,
+}
+
+impl Scalar {
+    fn size(self) -> usize {
+        match self {
+            Scalar::I8 | Scalar::U8 => 1,
+            Scalar::I16 | Scalar::U16 => 2,
+            Scalar::I32 | Scalar::U32 | Scalar::F32 => 4,
+            Scalar::I64 | Scalar::U64 | Scalar::F64 => 8,
+        }
+    }
+
+    fn ply(name: &str) -> Option<Self> {
+        Some(match name {
+            "char" | "int8" => Scalar::I8,
+            "uchar" | "uint8" => Scalar::U8,
+            "short" | "int16" => Scalar::I16,
+            "ushort" | "uint16" => Scalar::U16,
+            "int" | "int32" => Scalar::I32,
+            "uint" | "uint32" => Scalar::U32,
+            "float" | "float32" => Scalar::F32,
+            "double" | "float64" => Scalar::F64,
+            _ => return None,
+        })
+    }
+
+    /// Reads one value at the start of `b` (which holds at least `size()` bytes).
+    fn read(self, b: &[u8], little: bool) -> f64 {
+        macro_rules! get {
+            ($t:ty, $n:expr) => {{
+                let mut a = [0u8; $n];
+                a.copy_from_slice(&b[..$n]);
+                (if little { <$t>::from_le_bytes(a) } else { <$t>::from_be_bytes(a) }) as f64
+            }};
+        }
+        match self {
+            Scalar::I8 => b[0] as i8 as f64,
+            Scalar::U8 => b[0] as f64,
+            Scalar::I16 => get!(i16, 2),
+            Scalar::U16 => get!(u16, 2),
+            Scalar::I32 => get!(i32, 4),
+            Scalar::U32 => get!(u32, 4),
+            Scalar::I64 => get!(i64, 8),
+            Scalar::U64 => get!(u64, 8),
+            Scalar::F32 => get!(f32, 4),
+            Scalar::F64 => get!(f64, 8),
+        }
+    }
+}
+
+/// Splits off the header: the lines up to and including the one `is_last` accepts.
+fn header_lines<'a>(
+    bytes: &'a [u8],
+    context: &str,
+    is_last: impl Fn(&str) -> bool,
+) -> Result<(Vec<String>, &'a [u8]), SceneError> {
+    let mut lines = Vec::new();
+    let mut at = 0;
+    while at < bytes.len() {
+        let end = bytes[at..].iter().position(|&c| c == b'\n').map(|i| at + i).unwrap_or(bytes.len());
+        let line = std::str::from_utf8(&bytes[at..end])
+            .map_err(|_| parse_err(context, format!("header line {} is not text", lines.len() + 1)))?
+            .trim_end_matches('\r')
+            .to_string();
+        at = (end + 1).min(bytes.len());
+        let last = is_last(line.trim());
+        lines.push(line);
+        if last {
+            return Ok((lines, &bytes[at..]));
+        }
+        if lines.len() > 10_000 {
+            break;
+        }
+    }
+    Err(parse_err(context, "the header never ends (no end_header / DATA line)"))
+}
+
+struct PlyElement {
+    name: String,
+    count: usize,
+    /// (name, scalar type, list count type) per property.
+    props: Vec<(String, Scalar, Option<Scalar>)>,
+}
+
+fn parse_ply(bytes: &[u8], context: &str, push: &mut impl FnMut(f64, f64, f64)) -> Result<(), SceneError> {
+    if !bytes.starts_with(b"ply") {
+        return Err(parse_err(context, "not a PLY file (it does not start with 'ply')"));
+    }
+    let (lines, body) = header_lines(bytes, context, |l| l == "end_header")?;
+    let mut format = None;
+    let mut elements: Vec<PlyElement> = Vec::new();
+    for (i, line) in lines.iter().enumerate().skip(1) {
+        let t: Vec<&str> = line.split_whitespace().collect();
+        let bad = |what: &str| parse_err(context, format!("header line {}: {what}: '{line}'", i + 1));
+        match t.first().copied() {
+            None | Some("comment") | Some("obj_info") | Some("end_header") => {}
+            Some("format") => {
+                format = Some(match t.get(1).copied() {
+                    Some("ascii") => None,
+                    Some("binary_little_endian") => Some(true),
+                    Some("binary_big_endian") => Some(false),
+                    _ => return Err(bad("unknown format")),
+                })
+            }
+            Some("element") => {
+                let (Some(name), Some(count)) = (t.get(1), t.get(2).and_then(|c| c.parse::<usize>().ok())) else {
+                    return Err(bad("expected 'element NAME COUNT'"));
+                };
+                elements.push(PlyElement { name: name.to_string(), count, props: Vec::new() });
+            }
+            Some("property") => {
+                let Some(e) = elements.last_mut() else { return Err(bad("property before any element")) };
+                if t.get(1) == Some(&"list") {
+                    let (Some(ct), Some(it), Some(name)) =
+                        (t.get(2).and_then(|s| Scalar::ply(s)), t.get(3).and_then(|s| Scalar::ply(s)), t.get(4))
+                    else {
+                        return Err(bad("expected 'property list COUNT_TYPE ITEM_TYPE NAME'"));
+                    };
+                    e.props.push((name.to_string(), it, Some(ct)));
+                } else {
+                    let (Some(ty), Some(name)) = (t.get(1).and_then(|s| Scalar::ply(s)), t.get(2)) else {
+                        return Err(bad("expected 'property TYPE NAME' with a known type"));
+                    };
+                    e.props.push((name.to_string(), ty, None));
+                }
+            }
+            Some(_) => return Err(bad("unknown header keyword")),
+        }
+    }
+    let Some(format) = format else { return Err(parse_err(context, "the header has no 'format' line")) };
+    let Some(vi) = elements.iter().position(|e| e.name == "vertex") else {
+        return Err(parse_err(context, "the header declares no 'vertex' element"));
+    };
+    let col = |n: &str| -> Result<usize, SceneError> {
+        let v = &elements[vi];
+        match v.props.iter().position(|p| p.0 == n) {
+            Some(i) if v.props[i].2.is_none() => Ok(i),
+            Some(_) => Err(parse_err(context, format!("vertex property '{n}' is a list"))),
+            None => Err(parse_err(context, format!("the vertex element has no '{n}' property"))),
+        }
+    };
+    let (cx, cy, cz) = (col("x")?, col("y")?, col("z")?);
+    match format {
+        None => {
+            let text = std::str::from_utf8(body).map_err(|_| parse_err(context, "ASCII PLY body is not text"))?;
+            let mut rows = text.lines().map(str::trim).filter(|l| !l.is_empty());
+            for (ei, e) in elements.iter().enumerate() {
+                for k in 0..e.count {
+                    let Some(row) = rows.next() else {
+                        return Err(parse_err(
+                            context,
+                            format!("expected {} '{}' rows, the file ends after {k}", e.count, e.name),
+                        ));
+                    };
+                    if ei != vi {
+                        continue;
+                    }
+                    // Vertex rows: scalars in property order (list properties expand in place).
+                    let tok: Vec<&str> = row.split_whitespace().collect();
+                    let mut vals = vec![f64::NAN; e.props.len()];
+                    let mut at = 0;
+                    for (pi, (_, _, list)) in e.props.iter().enumerate() {
+                        let n = if list.is_some() {
+                            let n = tok.get(at).and_then(|s| s.parse::<f64>().ok()).unwrap_or(-1.0);
+                            at += 1;
+                            if n < 0.0 {
+                                return Err(parse_err(context, format!("vertex {k}: bad list count")));
+                            }
+                            n as usize
+                        } else {
+                            1
+                        };
+                        if list.is_none() {
+                            let Some(v) = tok.get(at).and_then(|s| s.parse::<f64>().ok()) else {
+                                return Err(parse_err(
+                                    context,
+                                    format!("vertex {k}: expected {} numbers, got '{row}'", e.props.len()),
+                                ));
+                            };
+                            vals[pi] = v;
+                        }
+                        at += n;
+                    }
+                    push(vals[cx], vals[cy], vals[cz]);
+                }
+            }
+        }
+        Some(little) => {
+            let mut at = 0usize;
+            let need = |at: usize, n: usize, e: &PlyElement, k: usize| -> Result<(), SceneError> {
+                if at + n > body.len() {
+                    Err(parse_err(
+                        context,
+                        format!("truncated: expected {} '{}' records, the data ends in record {k}", e.count, e.name),
+                    ))
+                } else {
+                    Ok(())
+                }
+            };
+            for (ei, e) in elements.iter().enumerate() {
+                for k in 0..e.count {
+                    let mut vals = [f64::NAN; 3];
+                    for (pi, (_, ty, list)) in e.props.iter().enumerate() {
+                        let n = match list {
+                            Some(ct) => {
+                                need(at, ct.size(), e, k)?;
+                                let n = ct.read(&body[at..], little);
+                                at += ct.size();
+                                if !(0.0..1e9).contains(&n) {
+                                    return Err(parse_err(context, format!("'{}' record {k}: bad list count", e.name)));
+                                }
+                                n as usize
+                            }
+                            None => 1,
+                        };
+                        need(at, n * ty.size(), e, k)?;
+                        if ei == vi && list.is_none() {
+                            let v = ty.read(&body[at..], little);
+                            if pi == cx {
+                                vals[0] = v;
+                            } else if pi == cy {
+                                vals[1] = v;
+                            } else if pi == cz {
+                                vals[2] = v;
+                            }
+                        }
+                        at += n * ty.size();
+                    }
+                    if ei == vi {
+                        push(vals[0], vals[1], vals[2]);
+                    }
+                }
+                if ei == vi {
+                    break; // nothing after the vertices is needed
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn parse_pcd(bytes: &[u8], context: &str, push: &mut impl FnMut(f64, f64, f64)) -> Result<(), SceneError> {
+    let (lines, body) = header_lines(bytes, context, |l| l.starts_with("DATA"))?;
+    let mut fields: Vec<String> = Vec::new();
+    let mut sizes: Vec<usize> = Vec::new();
+    let mut types: Vec<char> = Vec::new();
+    let mut counts: Vec<usize> = Vec::new();
+    let (mut width, mut height, mut points) = (None, None, None);
+    let mut data = "";
+    for (i, line) in lines.iter().enumerate() {
+        let t: Vec<&str> = line.split_whitespace().collect();
+        let bad = |what: &str| parse_err(context, format!("header line {}: {what}: '{line}'", i + 1));
+        let nums = || -> Result<Vec<usize>, SceneError> {
+            t[1..].iter().map(|s| s.parse::<usize>().map_err(|_| bad("expected whole numbers"))).collect()
+        };
+        match t.first().copied() {
+            None => {}
+            Some(s) if s.starts_with('#') => {}
+            Some("VERSION") | Some("VIEWPOINT") => {}
+            Some("FIELDS") => fields = t[1..].iter().map(|s| s.to_string()).collect(),
+            Some("SIZE") => sizes = nums()?,
+            Some("TYPE") => {
+                types = t[1..].iter().map(|s| s.chars().next().unwrap_or('?')).collect();
+            }
+            Some("COUNT") => counts = nums()?,
+            Some("WIDTH") => width = nums()?.first().copied(),
+            Some("HEIGHT") => height = nums()?.first().copied(),
+            Some("POINTS") => points = nums()?.first().copied(),
+            Some("DATA") => data = t.get(1).copied().unwrap_or(""),
+            Some(_) => return Err(bad("unknown header keyword")),
+        }
+    }
+    let n = fields.len();
+    if counts.is_empty() {
+        counts = vec![1; n];
+    }
+    if n == 0 || sizes.len() != n || types.len() != n || counts.len() != n {
+        return Err(parse_err(
+            context,
+            format!(
+                "FIELDS ({n}), SIZE ({}), TYPE ({}) and COUNT ({}) must list the same number of fields",
+                sizes.len(),
+                types.len(),
+                counts.len()
+            ),
+        ));
+    }
+    let npoints = match (points, width, height) {
+        (Some(p), _, _) => p,
+        (None, Some(w), h) => w * h.unwrap_or(1),
+        _ => return Err(parse_err(context, "the header gives neither POINTS nor WIDTH")),
+    };
+    let mut scalars = Vec::with_capacity(n);
+    for i in 0..n {
+        let s = match (types[i], sizes[i]) {
+            ('F', 4) => Scalar::F32,
+            ('F', 8) => Scalar::F64,
+            ('I', 1) => Scalar::I8,
+            ('I', 2) => Scalar::I16,
+            ('I', 4) => Scalar::I32,
+            ('I', 8) => Scalar::I64,
+            ('U', 1) => Scalar::U8,
+            ('U', 2) => Scalar::U16,
+            ('U', 4) => Scalar::U32,
+            ('U', 8) => Scalar::U64,
+            (t, s) => return Err(parse_err(context, format!("field '{}': unknown TYPE {t} with SIZE {s}", fields[i]))),
+        };
+        scalars.push(s);
+    }
+    // Position of each field's first value in a record, in values (ascii) and bytes (binary).
+    let mut value_at = Vec::with_capacity(n);
+    let mut byte_at = Vec::with_capacity(n);
+    let (mut v, mut b) = (0, 0);
+    for i in 0..n {
+        value_at.push(v);
+        byte_at.push(b);
+        v += counts[i];
+        b += counts[i] * sizes[i];
+    }
+    let (values_per_point, record) = (v, b);
+    let field = |name: &str| -> Result<usize, SceneError> {
+        fields.iter().position(|f| f == name).ok_or_else(|| parse_err(context, format!("FIELDS has no '{name}'")))
+    };
+    let ix = [field("x")?, field("y")?, field("z")?];
+    match data {
+        "ascii" => {
+            let text = std::str::from_utf8(body).map_err(|_| parse_err(context, "ASCII PCD data is not text"))?;
+            let mut rows = text.lines().map(str::trim).filter(|l| !l.is_empty());
+            for k in 0..npoints {
+                let Some(row) = rows.next() else {
+                    return Err(parse_err(context, format!("expected {npoints} points, the file ends after {k}")));
+                };
+                let tok: Vec<&str> = row.split_whitespace().collect();
+                if tok.len() < values_per_point {
+                    return Err(parse_err(
+                        context,
+                        format!("point {k}: expected {values_per_point} values, got '{row}'"),
+                    ));
+                }
+                let mut xyz = [0.0; 3];
+                for (a, &f) in ix.iter().enumerate() {
+                    // PCL writes "nan" for missing returns; anything else must be a number.
+                    let s = tok[value_at[f]];
+                    xyz[a] = s.parse::<f64>().map_err(|_| {
+                        parse_err(context, format!("point {k}: '{s}' is not a number (field '{}')", fields[f]))
+                    })?;
+                }
+                push(xyz[0], xyz[1], xyz[2]);
+            }
+        }
+        "binary" => {
+            if body.len() < npoints * record {
+                return Err(parse_err(
+                    context,
+                    format!(
+                        "truncated: {npoints} points of {record} bytes need {} bytes of data, the file has {}",
+                        npoints * record,
+                        body.len()
+                    ),
+                ));
+            }
+            for k in 0..npoints {
+                let r = &body[k * record..(k + 1) * record];
+                let g = |f: usize| scalars[f].read(&r[byte_at[f]..], true);
+                push(g(ix[0]), g(ix[1]), g(ix[2]));
+            }
+        }
+        "binary_compressed" => {
+            return Err(parse_err(
+                context,
+                "DATA binary_compressed is not supported: convert the file to ascii or binary (e.g. PCL's \
+                 pcl_convert_pcd_ascii_binary FILE OUT 1)",
+            ))
+        }
+        other => return Err(parse_err(context, format!("unknown DATA kind '{other}' (ascii or binary)"))),
+    }
+    Ok(())
+}
+
+fn parse_xyz(bytes: &[u8], context: &str, push: &mut impl FnMut(f64, f64, f64)) -> Result<(), SceneError> {
+    let text = std::str::from_utf8(bytes).map_err(|_| parse_err(context, "not a text file"))?;
+    let mut seen_data = false;
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let tok: Vec<&str> = line.split(|c: char| c == ',' || c.is_whitespace()).filter(|s| !s.is_empty()).collect();
+        let nums: Vec<Option<f64>> = tok.iter().take(3).map(|s| s.parse::<f64>().ok()).collect();
+        match nums.as_slice() {
+            [Some(x), Some(y), Some(z)] => {
+                push(*x, *y, *z);
+                seen_data = true;
+            }
+            _ if !seen_data && nums.iter().all(Option::is_none) => {} // a header line ("x,y,z")
+            _ => {
+                return Err(parse_err(
+                    context,
+                    format!("line {}: expected three numbers x y z, got '{}'", i + 1, raw.trim()),
+                ))
+            }
+        }
+    }
+    Ok(())
+}
+
+/// How [`sense_cloud`] turns a point cloud into sensed spheres.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct CloudSettings {
+    /// Pose of the cloud's frame in the robot's base frame (`base_from_cloud`; identity when
+    /// the points are already in the base frame, else e.g. the camera's extrinsics).
+    pub base_from_cloud: Pose,
+    /// Keep only points inside this box of the base frame: [x_min, y_min, z_min, x_max, y_max,
+    /// z_max] (m); `None` keeps all.
+    pub crop_m: Option<[f64; 6]>,
+    /// Drop points within this distance (m) of a noise-free obstacle, or inside one: the
+    /// sensor's returns from the table the problem already models exactly (else they would
+    /// become sensed spheres lying on it).
+    pub drop_near_noise_free_m: f64,
+    /// Edge of the voxel grid's cells (m); one sphere per occupied cell. The default, 4 cm,
+    /// gives spheres of about the paper's size (3–4 cm radius).
+    pub voxel_m: f64,
+    /// Cells with fewer points are dropped (1 keeps every point; 2–5 removes isolated speckle,
+    /// at the cost of thin objects seen by few points).
+    pub min_points: usize,
+    /// Added to each sphere's radius beyond its farthest point (m): the surface between the
+    /// samples, and a floor for a cell seen by one point.
+    pub surface_margin_m: f64,
+}
+
+impl Default for CloudSettings {
+    fn default() -> Self {
+        Self {
+            base_from_cloud: Pose::at([0.0; 3]),
+            crop_m: None,
+            drop_near_noise_free_m: 0.02,
+            voxel_m: 0.04,
+            min_points: 1,
+            surface_margin_m: 0.01,
+        }
+    }
+}
+
+impl CloudSettings {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let ctx = "point cloud settings";
+        self.base_from_cloud.validate(&format!("{ctx}: base_from_cloud"))?;
+        if let Some(c) = self.crop_m {
+            if !c.iter().all(|v| v.is_finite()) || (0..3).any(|a| c[a] >= c[a + 3]) {
+                return Err(field_err(ctx, "crop_m", format!("{c:?} is not a box (each min < max, finite)")));
+            }
+        }
+        if !(self.drop_near_noise_free_m.is_finite() && self.drop_near_noise_free_m >= 0.0) {
+            return Err(field_err(
+                ctx,
+                "drop_near_noise_free_m",
+                format!("must be ≥ 0, got {}", self.drop_near_noise_free_m),
+            ));
+        }
+        if !(self.voxel_m.is_finite() && self.voxel_m >= 0.005) {
+            return Err(field_err(ctx, "voxel_m", format!("must be at least 0.005 m, got {}", self.voxel_m)));
+        }
+        if self.min_points == 0 {
+            return Err(field_err(ctx, "min_points", "must be at least 1"));
+        }
+        if !(self.surface_margin_m.is_finite() && self.surface_margin_m > 0.0) {
+            return Err(field_err(ctx, "surface_margin_m", format!("must be > 0, got {}", self.surface_margin_m)));
+        }
+        Ok(())
+    }
+}
+
+/// What [`sense_cloud`] did with the points.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct CloudStats {
+    /// Points given (finite ones).
+    pub points_in: usize,
+    /// Dropped: outside the crop box.
+    pub outside_crop: usize,
+    /// Dropped: within `drop_near_noise_free_m` of a noise-free obstacle.
+    pub near_noise_free: usize,
+    /// Dropped: in cells with fewer than `min_points` points.
+    pub in_sparse_cells: usize,
+    /// Points covered by the spheres.
+    pub points_kept: usize,
+    /// Spheres made.
+    pub spheres: usize,
+    /// Smallest and largest sphere radius (m).
+    pub radius_range_m: [f64; 2],
+}
+
+/// The voxel cell of a point.
+fn cell_of(p: &[f64; 3], voxel_m: f64) -> [i64; 3] {
+    [(p[0] / voxel_m).floor() as i64, (p[1] / voxel_m).floor() as i64, (p[2] / voxel_m).floor() as i64]
+}
+
+/// Sensed spheres for a point cloud (module docs): points (in the cloud's frame) moved into
+/// the base frame, cropped, cleared of the noise-free obstacles' returns, one sphere per
+/// occupied voxel cell, in cell order (deterministic). Each sphere's radius is the distance from
+/// its centre (the centroid of its cell's points) to the farthest of them plus
+/// `surface_margin_m`, so every kept point lies inside the sphere made from it.
+pub fn sense_cloud(
+    points: &[[f64; 3]],
+    noise_free: &[Obstacle],
+    settings: &CloudSettings,
+) -> Result<(Vec<SensedSphere>, CloudStats), SceneError> {
+    settings.validate()?;
+    let base_from_cloud = settings.base_from_cloud.isometry();
+    let mut stats = CloudStats { points_in: points.len(), ..Default::default() };
+    let mut cells: BTreeMap<[i64; 3], Vec<[f64; 3]>> = BTreeMap::new();
+    for p in points {
+        let q = base_from_cloud * Point3::from(*p);
+        let q = [q.x, q.y, q.z];
+        if let Some(c) = settings.crop_m {
+            if (0..3).any(|a| q[a] < c[a] || q[a] > c[a + 3]) {
+                stats.outside_crop += 1;
+                continue;
+            }
+        }
+        if noise_free.iter().any(|o| o.signed_distance(&Point3::from(q)) <= settings.drop_near_noise_free_m) {
+            stats.near_noise_free += 1;
+            continue;
+        }
+        cells.entry(cell_of(&q, settings.voxel_m)).or_default().push(q);
+    }
+    let mut spheres = Vec::new();
+    let mut range = [f64::INFINITY, 0.0f64];
+    for pts in cells.values() {
+        if pts.len() < settings.min_points {
+            stats.in_sparse_cells += pts.len();
+            continue;
+        }
+        let n = pts.len() as f64;
+        let mut c = [0.0; 3];
+        for p in pts {
+            for a in 0..3 {
+                c[a] += p[a] / n;
+            }
+        }
+        let far = pts
+            .iter()
+            .map(|p| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt())
+            .fold(0.0, f64::max);
+        let r = far + settings.surface_margin_m;
+        range = [range[0].min(r), range[1].max(r)];
+        stats.points_kept += pts.len();
+        spheres.push(SensedSphere { centre: c, radius_m: r, object: "cloud".into() });
+    }
+    stats.spheres = spheres.len();
+    stats.radius_range_m = if spheres.is_empty() { [0.0, 0.0] } else { range };
+    Ok((spheres, stats))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::primitives::Primitive;
+    use rand::{Rng, SeedableRng};
+
+    fn pts() -> Vec<[f64; 3]> {
+        vec![[0.5, -0.25, 0.75], [1.0, 2.0, -3.0], [0.125, 0.0625, 1e-3]]
+    }
+
+    fn close(a: &[[f64; 3]], b: &[[f64; 3]], tol: f64) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(p, q)| (0..3).all(|i| (p[i] - q[i]).abs() <= tol))
+    }
+
+    #[test]
+    fn reads_ascii_ply_with_other_properties_and_elements() {
+        let text = "ply\r\nformat ascii 1.0\r\ncomment made by hand\r\nelement vertex 3\r\n\
+                    property float nx\r\nproperty float x\r\nproperty float y\r\nproperty float z\r\n\
+                    property uchar red\r\nelement face 1\r\nproperty list uchar int vertex_indices\r\nend_header\r\n\
+                    9 0.5 -0.25 0.75 255\r\n9 1 2 -3 0\r\n9 0.125 0.0625 0.001 7\r\n3 0 1 2\r\n";
+        let c = parse_cloud(text.as_bytes(), CloudFormat::Ply, "t.ply").unwrap();
+        assert!(close(&c.points, &pts(), 1e-12), "{:?}", c.points);
+    }
+
+    /// A binary PLY written byte by byte: a face element *before* the vertices (with a list), x
+    /// as double, y and z as float, an extra ushort.
+    fn binary_ply(little: bool, truncate: usize) -> Vec<u8> {
+        let fmt = if little { "binary_little_endian" } else { "binary_big_endian" };
+        let mut b = format!(
+            "ply\nformat {fmt} 1.0\nelement face 2\nproperty list uchar int vertex_indices\nelement vertex 3\n\
+             property double x\nproperty float y\nproperty ushort tag\nproperty float z\nend_header\n"
+        )
+        .into_bytes();
+        let w4 = |b: &mut Vec<u8>, v: [u8; 4], rev: bool| {
+            if rev {
+                b.extend(v.iter().rev())
+            } else {
+                b.extend(v)
+            }
+        };
+        for face in [[0i32, 1, 2], [2, 1, 0]] {
+            b.push(3);
+            for i in face {
+                w4(&mut b, i.to_le_bytes(), !little);
+            }
+        }
+        for p in pts() {
+            let x = p[0].to_le_bytes();
+            if little {
+                b.extend(x)
+            } else {
+                b.extend(x.iter().rev())
+            }
+            w4(&mut b, (p[1] as f32).to_le_bytes(), !little);
+            b.extend(if little { 7u16.to_le_bytes() } else { 7u16.to_be_bytes() });
+            w4(&mut b, (p[2] as f32).to_le_bytes(), !little);
+        }
+        b.truncate(b.len() - truncate);
+        b
+    }
+
+    #[test]
+    fn reads_binary_ply_both_byte_orders() {
+        for little in [true, false] {
+            let c = parse_cloud(&binary_ply(little, 0), CloudFormat::Ply, "t.ply").unwrap();
+            assert!(close(&c.points, &pts(), 1e-7), "{little}: {:?}", c.points);
+        }
+        let e = parse_cloud(&binary_ply(true, 3), CloudFormat::Ply, "cut.ply").unwrap_err().to_string();
+        assert!(e.contains("cut.ply") && e.contains("truncated") && e.contains("record 2"), "{e}");
+    }
+
+    #[test]
+    fn reads_pcd_ascii_and_binary_and_skips_missing_returns() {
+        let ascii = "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\n\
+                     WIDTH 4\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 4\nDATA ascii\n\
+                     0.5 -0.25 0.75 1\nnan nan nan 0\n1 2 -3 2\n0.125 0.0625 0.001 3\n";
+        let c = parse_cloud(ascii.as_bytes(), CloudFormat::Pcd, "t.pcd").unwrap();
+        assert!(close(&c.points, &pts(), 1e-12));
+        assert_eq!(c.invalid, 1);
+        // Binary: an intensity field before x (COUNT 2), doubles for z.
+        let mut b = b"VERSION 0.7\nFIELDS intensity x y z\nSIZE 4 4 4 8\nTYPE F F F F\nCOUNT 2 1 1 1\nWIDTH 3\n\
+                      HEIGHT 1\nPOINTS 3\nDATA binary\n"
+            .to_vec();
+        for p in pts() {
+            b.extend(1f32.to_le_bytes());
+            b.extend(2f32.to_le_bytes());
+            b.extend((p[0] as f32).to_le_bytes());
+            b.extend((p[1] as f32).to_le_bytes());
+            b.extend(p[2].to_le_bytes());
+        }
+        let c = parse_cloud(&b, CloudFormat::Pcd, "t.pcd").unwrap();
+        assert!(close(&c.points, &pts(), 1e-7), "{:?}", c.points);
+        b.pop();
+        let e = parse_cloud(&b, CloudFormat::Pcd, "cut.pcd").unwrap_err().to_string();
+        assert!(e.contains("truncated") && e.contains("cut.pcd"), "{e}");
+        let comp = String::from_utf8_lossy(&b).replace("DATA binary", "DATA binary_compressed");
+        let e = parse_cloud(comp.as_bytes(), CloudFormat::Pcd, "c.pcd").unwrap_err().to_string();
+        assert!(e.contains("binary_compressed is not supported"), "{e}");
+    }
+
+    #[test]
+    fn reads_xyz_text_and_rejects_bad_lines() {
+        let text = "x,y,z,intensity\n0.5,-0.25,0.75,1\n# a comment\n\n1 2 -3\n0.125\t0.0625\t1e-3  # tail\n";
+        let c = parse_cloud(text.as_bytes(), CloudFormat::Xyz, "t.csv").unwrap();
+        assert!(close(&c.points, &pts(), 1e-12));
+        let e = parse_cloud(b"1 2 3\n4 five 6\n", CloudFormat::Xyz, "bad.xyz").unwrap_err().to_string();
+        assert!(e.contains("bad.xyz") && e.contains("line 2"), "{e}");
+        let e = parse_cloud(
+            b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nend_header\n",
+            CloudFormat::Ply,
+            "noz.ply",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("no 'z' property"), "{e}");
+        let e = parse_cloud(b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n", CloudFormat::Ply, "short.ply")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("expected 3 'vertex' rows, the file ends after 1"), "{e}");
+        let e = read_cloud(Path::new("scan.las"), CloudFormat::Auto).unwrap_err().to_string();
+        assert!(e.contains("extension 'las'"), "{e}");
+    }
+
+    #[test]
+    fn spheres_cover_every_kept_point_one_per_occupied_cell() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let table = Obstacle {
+            name: "table_top".into(),
+            shape: Primitive::Box { size_m: [1.0, 1.0, 0.04] },
+            pose: Pose::at([0.8, 0.0, 0.7]),
+        };
+        // Points on an object above the table, points on the table top (to be dropped), and
+        // points outside the crop box; the cloud frame is the base frame shifted by +0.1 in x.
+        let mut cloud = Vec::new();
+        for _ in 0..3000 {
+            cloud.push([rng.gen_range(0.5..0.7), rng.gen_range(-0.1..0.1), rng.gen_range(0.75..0.95)]);
+        }
+        for _ in 0..500 {
+            cloud.push([rng.gen_range(0.4..1.1), rng.gen_range(-0.4..0.4), 0.72 + rng.gen_range(0.0..0.01)]);
+        }
+        for _ in 0..200 {
+            cloud.push([rng.gen_range(3.0..4.0), 0.0, 1.0]);
+        }
+        let settings = CloudSettings {
+            base_from_cloud: Pose::at([0.1, 0.0, 0.0]),
+            crop_m: Some([-1.0, -1.0, 0.0, 2.0, 1.0, 2.0]),
+            ..Default::default()
+        };
+        let (spheres, stats) = sense_cloud(&cloud, std::slice::from_ref(&table), &settings).unwrap();
+        assert_eq!(stats.outside_crop, 200);
+        assert_eq!(stats.near_noise_free, 500);
+        assert_eq!(stats.points_kept, 3000);
+        // Brute force: every kept point (in the base frame) lies inside some sphere, and the
+        // spheres are as many as the distinct cells the points fall in.
+        let kept: Vec<[f64; 3]> = cloud[..3000].iter().map(|p| [p[0] + 0.1, p[1], p[2]]).collect();
+        for p in &kept {
+            assert!(spheres.iter().any(|s| {
+                let d =
+                    ((p[0] - s.centre[0]).powi(2) + (p[1] - s.centre[1]).powi(2) + (p[2] - s.centre[2]).powi(2)).sqrt();
+                d <= s.radius_m
+            }));
+        }
+        let mut cells: Vec<[i64; 3]> = kept.iter().map(|p| [0, 1, 2].map(|a| (p[a] / 0.04).floor() as i64)).collect();
+        cells.sort();
+        cells.dedup();
+        assert_eq!(spheres.len(), cells.len());
+        // No sphere reaches beyond its cell's diagonal plus the margin (centroid and points lie
+        // in one cell).
+        let cap = 0.04 * 3f64.sqrt() + 0.01 + 1e-12;
+        assert!(spheres.iter().all(|s| s.radius_m <= cap && s.radius_m >= 0.01));
+        assert_eq!(stats.radius_range_m[1], spheres.iter().map(|s| s.radius_m).fold(0.0, f64::max));
+        // One cell by hand: the centre is the points' mean, the radius reaches the farthest.
+        let four = [[0.001, 0.001, 0.001], [0.031, 0.001, 0.001], [0.001, 0.031, 0.001], [0.001, 0.001, 0.039]];
+        let (one, _) = sense_cloud(&four, &[], &CloudSettings::default()).unwrap();
+        assert_eq!(one.len(), 1);
+        let mean = [0.0085, 0.0085, 0.0105];
+        assert!((0..3).all(|a| (one[0].centre[a] - mean[a]).abs() < 1e-12), "{:?}", one[0].centre);
+        let far = (0.0075f64.powi(2) + 0.0075f64.powi(2) + 0.0285f64.powi(2)).sqrt();
+        assert!((one[0].radius_m - (far + 0.01)).abs() < 1e-12, "{}", one[0].radius_m);
+        // min_points drops sparse cells.
+        let sparse = CloudSettings { min_points: 1000, ..settings.clone() };
+        let (s2, st2) = sense_cloud(&cloud, &[table], &sparse).unwrap();
+        assert!(s2.is_empty() && st2.in_sparse_cells == 3000);
+        let bad = CloudSettings { voxel_m: 0.0, ..settings };
+        assert!(sense_cloud(&cloud, &[], &bad).unwrap_err().to_string().contains("voxel_m"));
+    }
+}
