@@ -104,6 +104,10 @@ pub struct BenchSettings {
     /// rigid-body chain rule on the robot's exact link normals; `ssdf plan --step-gradient`).
     #[serde(default)]
     pub step_gradient: Option<StepGradient>,
+    /// Whether every pair's σ is each problem's sensing σ instead of the model's σ head
+    /// (`ssdf plan --sigma-source sensing`; false = the paper).
+    #[serde(default)]
+    pub sensing_sigma: bool,
 }
 
 fn forward() -> PlanDirection {
@@ -143,6 +147,7 @@ impl Default for BenchSettings {
             candidate_weight: None,
             chain_normals: None,
             step_gradient: None,
+            sensing_sigma: false,
         }
     }
 }
@@ -362,7 +367,10 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let mut poses = robot.new_poses();
             robot.fk_unchecked(&p.goal, &mut poses);
             let goal_pose = *poses.world_from_link(tip);
-            let settings = s.planner_settings();
+            let mut settings = s.planner_settings();
+            if s.sensing_sigma {
+                settings.pair_sigma = ssdf_plan::PairSigma::Sensing { sigma_m: sigma };
+            }
             let (world0, used_inflation) =
                 ssdf_plan::candidate_world(robot, &p.noise_free, &spheres, &p.start, &p.goal, s.candidate_inflation);
             row.candidate_inflation = used_inflation;

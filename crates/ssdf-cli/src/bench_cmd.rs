@@ -195,6 +195,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         candidate_weight: a.overrides.candidate_weight,
         chain_normals: a.overrides.chain_normals.map(crate::plan_cmd::NormalsArg::setting),
         step_gradient: a.overrides.step_gradient.map(crate::plan_cmd::GradientArg::setting),
+        sensing_sigma: a.overrides.sigma_source == Some(crate::plan_cmd::SigmaSourceArg::Sensing),
     };
     settings
         .planner_settings()
@@ -293,6 +294,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     .filter_map(|(name, v, unit)| v.map(|v| format!("{name} {v} {unit}").trim_end().to_string()))
     .chain(settings.chain_normals.map(|n| format!("chain normals from the {}", crate::plan_cmd::snake(&n))))
     .chain(settings.step_gradient.map(|g| format!("step gradient {}", crate::plan_cmd::snake(&g))))
+    .chain(settings.sensing_sigma.then(|| "every pair's σ = the problem's sensing σ".to_string()))
     .collect();
     let header = if overrides.is_empty() {
         header

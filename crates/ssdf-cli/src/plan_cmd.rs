@@ -12,7 +12,7 @@ use serde::Serialize;
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_plan::{
     path_length, plan_safe_candidates, rrt_connect, ApproachSettings, CandidateOptions, ChainNormals, OracleDistance,
-    RiskAccounting, RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
+    PairSigma, RiskAccounting, RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
 };
 use ssdf_scene::CollisionWorld;
 
@@ -226,6 +226,33 @@ pub struct PlannerOverrides {
     /// `--model oracle`.
     #[arg(long, value_enum)]
     pub step_gradient: Option<GradientArg>,
+    /// Which σ every (link, sphere) pair's tail uses, in the steps and in the bound: `model`
+    /// (default, the paper) = the stochastic SDF's σ head, which also carries the network's
+    /// own error (σ² ≈ σ*² + e²); `sensing` = the problem's sensing σ, with the network's μ —
+    /// trusting its μ (measured with the shipped network on 250 generated problems: 237
+    /// solved against 227, 1 solved path above its bound, mean Monte-Carlo risk 0.018–0.021
+    /// against 0.013–0.015; docs/RESULTS.md point 4(n)). The same with `--model oracle`.
+    #[arg(long, value_enum)]
+    pub sigma_source: Option<SigmaSourceArg>,
+}
+
+/// `--sigma-source` values.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum SigmaSourceArg {
+    /// The stochastic SDF's σ head (the paper).
+    Model,
+    /// The problem's sensing σ (`sensing.sigma_m`).
+    Sensing,
+}
+
+impl SigmaSourceArg {
+    /// The planner setting for a problem sensed with σ = `sigma_m`.
+    pub fn setting(self, sigma_m: f64) -> PairSigma {
+        match self {
+            SigmaSourceArg::Model => PairSigma::Model,
+            SigmaSourceArg::Sensing => PairSigma::Sensing { sigma_m },
+        }
+    }
 }
 
 /// `--step-gradient` values.
@@ -325,6 +352,10 @@ pub struct PathFile {
     /// `model`: the model's own ∂μ/∂q; `--step-gradient`).
     #[serde(default)]
     pub step_gradient: Option<String>,
+    /// Proposed: which σ the pairs' tails used (`model`: the stochastic SDF's σ head, the
+    /// default; `sensing`: the problem's sensing σ; `--sigma-source`).
+    #[serde(default)]
+    pub sigma_source: Option<String>,
     /// Proposed, not solved: why the kept run of Alg. 1 stopped (`budget_spent`,
     /// `step_infeasible`, `retries_exhausted`, `start_unreachable`, `step_limit`); null otherwise.
     #[serde(default)]
@@ -385,7 +416,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         bail!("--inflation must be ≥ 0, got {}", a.inflation);
     }
     let d = SafePlanSettings::default();
-    let settings = SafePlanSettings {
+    let mut settings = SafePlanSettings {
         risk_budget: a.risk,
         bound: if a.risk_bound == BoundArg::Exact { RiskBound::Exact } else { RiskBound::Logistic },
         waypoint_spacing_rad: a.overrides.spacing.unwrap_or(d.waypoint_spacing_rad),
@@ -414,6 +445,10 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     }
     let approach = (a.approach > 0.0).then(|| ApproachSettings { distance_m: a.approach, ..Default::default() });
     let (p, robot) = load_problem(&a.problem)?;
+    if let Some(src) = a.overrides.sigma_source {
+        settings.pair_sigma = src.setting(p.sensing.sigma_m());
+        settings.validate().with_context(|| format!("--sigma-source with --problem {}", a.problem.display()))?;
+    }
     let t0 = Instant::now();
     let spheres = p.sphere_list();
     // The proposed method's candidates: the asked inflation, or less where the start or the
@@ -447,6 +482,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         risk_certified_by: None,
         chain_normals: None,
         step_gradient: None,
+        sigma_source: None,
         failure: None,
         attempts: None,
         attempt_failures: Vec::new(),
@@ -487,6 +523,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             Some(if a.certify == CertifyArg::Exact { "exact_geometry" } else { "model" }.to_string());
         file.chain_normals = Some(snake(&settings.chain_normals));
         file.step_gradient = Some(snake(&settings.step_gradient));
+        file.sigma_source = Some(if settings.pair_sigma == PairSigma::Model { "model" } else { "sensing" }.to_string());
         let problem = SafePlanProblem {
             robot: &robot,
             model: model.as_ref(),

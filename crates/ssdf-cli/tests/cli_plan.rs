@@ -82,6 +82,7 @@ fn certified_plan_records_and_keeps_its_bound() {
     assert_eq!(v["risk_certified_by"], "exact_geometry", "{}", v["risk_certified_by"]);
     assert_eq!(v["chain_normals"], "geometry", "{}", v["chain_normals"]);
     assert_eq!(v["step_gradient"], "geometry", "{}", v["step_gradient"]);
+    assert_eq!(v["sigma_source"], "model", "{}", v["sigma_source"]);
     let bound = v["risk_bound"].as_f64().unwrap();
     assert!(bound <= 0.1 + 1e-12, "bound {bound}");
     let r: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
@@ -111,6 +112,8 @@ fn certified_plan_records_and_keeps_its_bound() {
         "model",
         "--step-gradient",
         "model",
+        "--sigma-source",
+        "sensing",
         "--out",
         os,
         "--json",
@@ -119,6 +122,28 @@ fn certified_plan_records_and_keeps_its_bound() {
     assert_eq!(v["risk_certified_by"], "model");
     assert_eq!(v["chain_normals"], "model");
     assert_eq!(v["step_gradient"], "model");
+    assert_eq!(v["sigma_source"], "sensing");
+    // The exact geometry's σ is the problem's: the sensing σ changes nothing there.
+    let w: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
+        "plan",
+        "--problem",
+        ps,
+        "--model",
+        "oracle",
+        "--candidates",
+        "1",
+        "--chain-normals",
+        "model",
+        "--step-gradient",
+        "model",
+        "--out",
+        os,
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(w["sigma_source"], "model");
+    assert_eq!(w["waypoints"], v["waypoints"]);
+    assert_eq!(w["risk_bound"], v["risk_bound"]);
     std::fs::remove_dir_all(&dir).ok();
 }
 

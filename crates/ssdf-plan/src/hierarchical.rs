@@ -159,8 +159,42 @@ pub struct SafePlanSettings {
     /// How each pair's ∂μ/∂q in the CCIK step (Prob. 2's linearised margins) is taken from
     /// the stochastic SDF.
     pub step_gradient: StepGradient,
+    /// Which σ each (link, sphere) pair's tail uses, in the steps and in the bound:
+    /// [`PairSigma::Model`] (the paper) or the problem's own sensing σ.
+    #[serde(default)]
+    pub pair_sigma: PairSigma,
     /// The CCIK solver's settings.
     pub ccik: CcikSettings,
+}
+
+/// Which σ the per-pair tails G((μ_kr − r)/σ_kr) of Prob. 2 and of the path bound use.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "source", rename_all = "snake_case")]
+pub enum PairSigma {
+    /// The stochastic SDF's σ head (the paper's formulation). Trained on noisy samples around
+    /// an imperfect mean, it learns σ² ≈ σ*² + e² (σ* the sensing noise, e its own μ error,
+    /// `models/fetch/MODEL_CARD.md`): the tails widen where the network is unsure.
+    #[default]
+    Model,
+    /// The problem's sensing σ for every pair; μ still comes from the model. This trusts the
+    /// model's μ: its errors are no longer hedged by a wider σ. Measured with the shipped
+    /// network on 250 generated problems (`docs/RESULTS.md` point 4(n)): 237 solved against
+    /// 227 with [`PairSigma::Model`], 1 solved path above its bound (236 of 237 within), mean
+    /// Monte-Carlo risk of the solved 0.018–0.021 against 0.013–0.015.
+    Sensing {
+        /// The sensing model's per-axis σ (m), the problem's `sensing.sigma_m`.
+        sigma_m: f64,
+    },
+}
+
+impl PairSigma {
+    /// The σ (m) a pair uses, given the model's σ for it.
+    pub fn of(&self, model_sigma_m: f64) -> f64 {
+        match *self {
+            PairSigma::Model => model_sigma_m.max(1e-6),
+            PairSigma::Sensing { sigma_m } => sigma_m,
+        }
+    }
 }
 
 /// How Prob. 2's per-pair gradients ∂μ_kr/∂q are taken from the stochastic SDF. The bound
@@ -289,6 +323,7 @@ impl Default for SafePlanSettings {
             step_reach_m: Some(STEP_REACH_M),
             chain_normals: ChainNormals::Geometry,
             step_gradient: StepGradient::Geometry,
+            pair_sigma: PairSigma::Model,
             // A looser duality gap than the solver's own default (1e-7): Alg. 1's objectives are
             // ~10–1000 (pose weights 1000 per m²), so 1e-5 is a relative 1e-6–1e-8, Δq moves
             // by ~1e-4 rad, and the risk of the returned Δq is still evaluated exactly (Boole
@@ -331,6 +366,9 @@ impl SafePlanSettings {
         check(nonneg(self.jacobian_tail) && self.jacobian_tail < 1.0, "jacobian_tail", || {
             format!("must be in [0, 1), got {}", self.jacobian_tail)
         })?;
+        if let PairSigma::Sensing { sigma_m } = self.pair_sigma {
+            check(pos(sigma_m), "pair_sigma.sigma_m", || format!("must be > 0 m, got {sigma_m}"))?;
+        }
         if let Some(r) = self.step_reach_m {
             check(nonneg(r), "step_reach_m", || format!("must be ≥ 0 m, got {r}"))?;
         }
@@ -596,7 +634,7 @@ impl Planner<'_> {
                     let r = spheres[*si].1;
                     for (j, m) in mask.iter_mut().enumerate() {
                         if *m {
-                            let sd = e2.std(row, j).max(1e-6);
+                            let sd = s.pair_sigma.of(e2.std(row, j));
                             let margin = e2.mean(row, j) - r - s.model_margin_m;
                             let x = (margin - reach[j]) / sd;
                             if x >= s.cull_sigmas {
@@ -608,8 +646,9 @@ impl Planner<'_> {
                     if !mask.iter().any(|&m| m) {
                         continue;
                     }
-                    let pair_tail =
-                        |j: usize| bound.value((e2.mean(row, j) - r - s.model_margin_m) / e2.std(row, j).max(1e-6));
+                    let pair_tail = |j: usize| {
+                        bound.value((e2.mean(row, j) - r - s.model_margin_m) / s.pair_sigma.of(e2.std(row, j)))
+                    };
                     let near_sphere = mask.iter().enumerate().any(|(j, &m)| m && pair_tail(j) >= s.jacobian_tail);
                     for (j, &m) in mask.iter().enumerate() {
                         if m {
@@ -646,7 +685,7 @@ impl Planner<'_> {
                     let gp = *it.next().expect("one entry per kept pair");
                     pairs.push(RiskPair {
                         margin_m: e2.mean(*row, j) - r - self.s.model_margin_m,
-                        sigma_m: e2.std(*row, j).max(1e-6),
+                        sigma_m: self.s.pair_sigma.of(e2.std(*row, j)),
                         grad: gp.map_or_else(
                             || vec![0.0; n],
                             |p| match self.s.step_gradient {

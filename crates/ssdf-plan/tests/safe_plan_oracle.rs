@@ -736,3 +736,59 @@ fn concurrent_attempts_equal_sequential_ones() {
         assert!(multi.wall_time_s > 0.0 && multi.wall_time_s.is_finite());
     }
 }
+
+/// The exact geometry with every σ widened by half: a σ head that also carries a model's own
+/// error (σ² ≈ σ*² + e²).
+struct WideSigma(OracleDistance);
+
+impl ssdf_model::DistanceModel for WideSigma {
+    fn link_names(&self) -> &[String] {
+        self.0.link_names()
+    }
+    fn dof(&self) -> usize {
+        self.0.dof()
+    }
+    fn eval_points(
+        &self,
+        q: &[f64],
+        points: &[[f64; 3]],
+        out: &mut ssdf_model::DistanceEval,
+    ) -> Result<(), ssdf_model::ModelError> {
+        self.0.eval_points(q, points, out)?;
+        out.std.iter_mut().for_each(|s| *s *= 1.5);
+        Ok(())
+    }
+}
+
+/// `PairSigma::Sensing` replaces the model's σ by the problem's sensing σ in every tail the
+/// planner takes (screening, the steps, the bound): with a model whose μ is exact and whose σ
+/// is 1.5× too wide, it must give exactly the oracle's plan (same path, same bound), while
+/// the model's own σ gives a larger bound. Fails when any of the three uses keeps the model's σ.
+#[test]
+fn sensing_sigma_replaces_the_models_sigma_everywhere() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(3, |_| true);
+    let sigma = p.sensing.sigma_m();
+    let base = SafePlanSettings {
+        risk_accounting: ssdf_plan::RiskAccounting::Chain,
+        direction: ssdf_plan::PlanDirection::Reverse,
+        ..Default::default()
+    };
+    assert_eq!(base.pair_sigma, ssdf_plan::PairSigma::Model);
+    let exact = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let wide = WideSigma(OracleDistance::new(robot.clone(), sigma));
+    let own = plan_safe(&robot, &wide, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let s = SafePlanSettings { pair_sigma: ssdf_plan::PairSigma::Sensing { sigma_m: sigma }, ..base.clone() };
+    assert!(s.validate().is_ok());
+    let sensed = plan_safe(&robot, &wide, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    eprintln!(
+        "exact: {:?} bound {:.6}; model σ × 1.5: {:?} bound {:.6}; sensing σ: {:?} bound {:.6}",
+        exact.status, exact.risk_bound, own.status, own.risk_bound, sensed.status, sensed.risk_bound
+    );
+    assert_eq!(exact.status, SafePlanStatus::Solved);
+    assert_eq!(sensed.status, exact.status);
+    assert!(same_path(&sensed.path, &exact.path, 1e-9), "paths differ");
+    assert!((sensed.risk_bound - exact.risk_bound).abs() <= 1e-9 * exact.risk_bound.max(1e-12));
+    assert!(own.risk_bound > 1.5 * exact.risk_bound, "a wider σ should raise the bound");
+    let bad = SafePlanSettings { pair_sigma: ssdf_plan::PairSigma::Sensing { sigma_m: 0.0 }, ..base };
+    assert!(bad.validate().unwrap_err().to_string().contains("pair_sigma"));
+}
