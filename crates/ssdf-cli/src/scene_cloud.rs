@@ -57,6 +57,10 @@ pub struct FromCloudArgs {
     /// Drop points within this distance (m) of a noise-free obstacle (its own returns).
     #[arg(long, default_value_t = 0.02, allow_hyphen_values = true)]
     pub drop_near: f64,
+    /// Drop points within this distance (m) of the robot's own collision geometry at the start
+    /// configuration (its own returns: a head camera sees the arm); 0 keeps them.
+    #[arg(long, default_value_t = 0.03, allow_hyphen_values = true)]
+    pub self_filter: f64,
     /// Voxel cell edge (m): one sensed sphere per occupied cell, at the centroid of its points.
     #[arg(long, default_value_t = 0.04, allow_hyphen_values = true)]
     pub voxel: f64,
@@ -190,6 +194,7 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
     };
     let mut settings = CloudSettings {
         drop_near_noise_free_m: a.drop_near,
+        drop_near_robot_m: a.self_filter,
         voxel_m: a.voxel,
         min_points: a.min_points,
         surface_margin_m: a.margin,
@@ -202,7 +207,9 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
         let v = numbers("--crop", t, Some(6))?;
         settings.crop_m = Some([v[0], v[1], v[2], v[3], v[4], v[5]]);
     }
-    settings.validate().context("from-cloud settings (--crop, --drop-near, --voxel, --min-points, --margin)")?;
+    settings
+        .validate()
+        .context("from-cloud settings (--crop, --drop-near, --self-filter, --voxel, --min-points, --margin)")?;
     let start = match &a.start {
         Some(t) => configuration(&robot, "--start", t)?,
         None if a.robot.urdf.is_none() => ssdf_robot::fetch::FETCH_TUCK.to_vec(),
@@ -236,21 +243,23 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
     for o in &noise_free {
         o.validate(&a.noise_free.as_ref().map(|p| p.display().to_string()).unwrap_or_default())?;
     }
-    let (spheres, stats) = sense_cloud(&cloud.points, &noise_free, &settings)?;
+    let mut poses = robot.new_poses();
+    robot.fk_unchecked(&start, &mut poses);
+    let (spheres, stats) = sense_cloud(&cloud.points, &noise_free, Some((&robot, &poses)), &settings)?;
     if spheres.is_empty() {
         bail!(
             "{cname}: no point is left to make sensed spheres from ({} read: {} outside --crop, {} within --drop-near \
-             of a noise-free obstacle, {} in cells with fewer than --min-points)",
+             of a noise-free obstacle, {} within --self-filter of the robot, {} in cells with fewer than \
+             --min-points)",
             stats.points_in,
             stats.outside_crop,
             stats.near_noise_free,
+            stats.near_robot,
             stats.in_sparse_cells
         );
     }
     let sphere_list: Vec<([f64; 3], f64)> = spheres.iter().map(|s| (s.centre, s.radius_m)).collect();
     let world = CollisionWorld::new(&noise_free, &sphere_list, 0.0);
-    let mut poses = robot.new_poses();
-    robot.fk_unchecked(&start, &mut poses);
     if let Some(c) = world.first_contact(&robot, &poses) {
         bail!("--start is in collision: {}", contact_text(&c, &robot, &noise_free, &spheres));
     }
@@ -332,7 +341,8 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
     let angle = UnitQuaternion::from_quaternion(Quaternion::new(r[3], r[0], r[1], r[2])).angle();
     eprintln!(
         "wrote {}: {} sensed spheres (radius {:.3}–{:.3} m, σ = {} m) from {} of {} points ({} outside --crop, {} \
-         near noise-free obstacles, {} in sparse cells, {} invalid); cloud frame rotated {:.1}° into the base frame",
+         near noise-free obstacles, {} on the robot, {} in sparse cells, {} invalid); cloud frame rotated {:.1}° into \
+         the base frame",
         a.out.display(),
         stats.spheres,
         stats.radius_range_m[0],
@@ -342,6 +352,7 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
         stats.points_in,
         stats.outside_crop,
         stats.near_noise_free,
+        stats.near_robot,
         stats.in_sparse_cells,
         cloud.invalid,
         angle.to_degrees()

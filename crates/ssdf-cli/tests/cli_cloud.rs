@@ -135,6 +135,31 @@ fn a_point_cloud_becomes_a_problem_that_plans() {
     }
     cloud.push([f64::NAN; 3]);
     cloud.push([0.5, f64::NAN, 1.0]);
+    // The robot's own returns: the hand's link origins at the start, within the self filter's
+    // 3 cm of the hand (checked with `ssdf robot distance`); the filter must drop them.
+    let fk: serde_json::Value =
+        serde_json::from_str(&ok(&ssdf(&["robot", "fk", "--q", &csv(&p["start"]), "--json"]))).unwrap();
+    let own: Vec<V3> = ["wrist_flex_link", "wrist_roll_link", "gripper_link"]
+        .iter()
+        .map(|l| [0, 1, 2].map(|i| fk["links"][l]["translation"][i].as_f64().unwrap()))
+        .collect();
+    let own_file = dir.join("own.json");
+    std::fs::write(&own_file, serde_json::to_string(&own).unwrap()).unwrap();
+    let d: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
+        "robot",
+        "distance",
+        "--q",
+        &csv(&p["start"]),
+        "--points",
+        &s(&own_file),
+        "--json",
+    ])))
+    .unwrap();
+    for row in d["distances"].as_array().unwrap() {
+        let m = row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).fold(f64::INFINITY, f64::min);
+        assert!(m <= 0.025, "a hand link origin should lie within 2.5 cm of the hand: {m}");
+    }
+    cloud.extend(&own);
     let ply = dir.join("scan.ply");
     write_ply(&ply, &cloud);
     // The noise-free objects as a MoveIt PlanningScene (JSON is YAML).
@@ -179,11 +204,15 @@ fn a_point_cloud_becomes_a_problem_that_plans() {
 
     // Independently: the points within 2 cm of a noise-free obstacle are dropped (as f32, as
     // written), every other one lies inside some sensed sphere.
-    let finite: Vec<V3> =
-        cloud.iter().filter(|p| p.iter().all(|c| c.is_finite())).map(|p| p.map(|c| c as f32 as f64)).collect();
+    assert_eq!(summary["near_robot"].as_u64().unwrap() as usize, own.len());
+    let finite: Vec<V3> = cloud
+        .iter()
+        .filter(|p| p.iter().all(|c| c.is_finite()) && !own.contains(p))
+        .map(|p| p.map(|c| c as f32 as f64))
+        .collect();
     let (near, kept): (Vec<V3>, Vec<V3>) = finite.iter().partition(|q| fixed.iter().any(|o| sdf(o, **q) <= 0.02));
     assert_eq!(summary["invalid_points"], 2);
-    assert_eq!(summary["points_in"].as_u64().unwrap() as usize, finite.len());
+    assert_eq!(summary["points_in"].as_u64().unwrap() as usize, finite.len() + own.len());
     assert_eq!(summary["near_noise_free"].as_u64().unwrap() as usize, near.len());
     assert_eq!(summary["points_kept"].as_u64().unwrap() as usize, kept.len());
     assert!(near.len() >= fixed.len() * 1500, "every table point is dropped");
@@ -254,6 +283,7 @@ fn a_point_cloud_becomes_a_problem_that_plans() {
     fails_with(&run(&["--goal", &goal, "--crop", "5,5,5,6,6,6"], &s(&ply)), "outside --crop");
     fails_with(&run(&["--goal-pose", "0.7,0,0.9"], &s(&ply)), "expected 7 comma-separated values");
     fails_with(&run(&[], &s(&ply)), "give the goal");
+    fails_with(&run(&["--start", &start, "--goal", &goal, "--self-filter", "0"], &s(&ply)), "--start is in collision");
     fails_with(&run(&["--goal", "9,0,0,0,0,0,0,0"], &s(&ply)), "--goal");
     // A blob of points where the goal's wrist is: the goal is in collision.
     let fk: serde_json::Value = serde_json::from_str(&ok(&ssdf(&["robot", "fk", "--q", &goal, "--json"]))).unwrap();

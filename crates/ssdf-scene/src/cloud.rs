@@ -4,7 +4,7 @@
 //!
 //! [`read_cloud`] reads the points; [`sense_cloud`] moves them into the robot's base frame,
 //! crops them, drops the returns of the noise-free obstacles (the table the scene file already
-//! models exactly), bins the rest into a uniform voxel grid and puts one sphere on each occupied
+//! models exactly) and of the robot itself, bins the rest into a uniform voxel grid and puts one sphere on each occupied
 //! voxel: centred at the centroid of its points, with a radius that reaches every one of them
 //! plus a surface margin (the surface between samples). Each sphere therefore covers every
 //! point it was made from; its centre is what the sensor observed, and the problem's sensing
@@ -15,6 +15,7 @@ use std::path::Path;
 
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
+use ssdf_robot::{LinkPoses, RobotModel};
 
 use crate::error::{field_err, SceneError};
 use crate::primitives::{Obstacle, Pose};
@@ -533,6 +534,11 @@ pub struct CloudSettings {
     /// sensor's returns from the table the problem already models exactly (else they would
     /// become sensed spheres lying on it).
     pub drop_near_noise_free_m: f64,
+    /// Drop points within this distance (m) of the robot's own collision geometry at the
+    /// configuration given to [`sense_cloud`] (the start), or inside it: the sensor's returns
+    /// from the robot itself (a head camera sees the arm), which would otherwise become sensed
+    /// spheres on the robot. 0 keeps them.
+    pub drop_near_robot_m: f64,
     /// Edge of the voxel grid's cells (m); one sphere per occupied cell. The default, 4 cm,
     /// gives spheres of about the paper's size (3–4 cm radius).
     pub voxel_m: f64,
@@ -550,6 +556,7 @@ impl Default for CloudSettings {
             base_from_cloud: Pose::at([0.0; 3]),
             crop_m: None,
             drop_near_noise_free_m: 0.02,
+            drop_near_robot_m: 0.03,
             voxel_m: 0.04,
             min_points: 1,
             surface_margin_m: 0.01,
@@ -574,6 +581,9 @@ impl CloudSettings {
                 format!("must be ≥ 0, got {}", self.drop_near_noise_free_m),
             ));
         }
+        if !(self.drop_near_robot_m.is_finite() && self.drop_near_robot_m >= 0.0) {
+            return Err(field_err(ctx, "drop_near_robot_m", format!("must be ≥ 0, got {}", self.drop_near_robot_m)));
+        }
         if !(self.voxel_m.is_finite() && self.voxel_m >= 0.005) {
             return Err(field_err(ctx, "voxel_m", format!("must be at least 0.005 m, got {}", self.voxel_m)));
         }
@@ -596,6 +606,8 @@ pub struct CloudStats {
     pub outside_crop: usize,
     /// Dropped: within `drop_near_noise_free_m` of a noise-free obstacle.
     pub near_noise_free: usize,
+    /// Dropped: within `drop_near_robot_m` of the robot at the given configuration.
+    pub near_robot: usize,
     /// Dropped: in cells with fewer than `min_points` points.
     pub in_sparse_cells: usize,
     /// Points covered by the spheres.
@@ -612,16 +624,37 @@ fn cell_of(p: &[f64; 3], voxel_m: f64) -> [i64; 3] {
 }
 
 /// Sensed spheres for a point cloud (module docs): points (in the cloud's frame) moved into
-/// the base frame, cropped, cleared of the noise-free obstacles' returns, one sphere per
+/// the base frame, cropped, cleared of the noise-free obstacles' returns and of the robot's own
+/// (`robot_at`: the robot and its link poses at the start configuration), one sphere per
 /// occupied voxel cell, in cell order (deterministic). Each sphere's radius is the distance from
 /// its centre (the centroid of its cell's points) to the farthest of them plus
 /// `surface_margin_m`, so every kept point lies inside the sphere made from it.
 pub fn sense_cloud(
     points: &[[f64; 3]],
     noise_free: &[Obstacle],
+    robot_at: Option<(&RobotModel, &LinkPoses)>,
     settings: &CloudSettings,
 ) -> Result<(Vec<SensedSphere>, CloudStats), SceneError> {
     settings.validate()?;
+    // The robot's links with geometry and their enclosing spheres (a point beyond a link's
+    // sphere plus the margin is not near it; the exact distance only for the others).
+    let robot_links: Vec<(usize, Point3<f64>, f64)> = match robot_at {
+        Some((robot, poses)) if settings.drop_near_robot_m > 0.0 => (0..robot.links().len())
+            .filter(|&l| !robot.links()[l].shapes.is_empty())
+            .map(|l| {
+                let (c, r) = poses.link_bound_in_world(l);
+                (l, c, r)
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
+    let near_robot = |q: &Point3<f64>| -> bool {
+        let Some((robot, poses)) = robot_at else { return false };
+        robot_links.iter().any(|&(l, c, r)| {
+            (q - c).norm() - r <= settings.drop_near_robot_m
+                && robot.signed_distance(poses, l, q) <= settings.drop_near_robot_m
+        })
+    };
     let base_from_cloud = settings.base_from_cloud.isometry();
     let mut stats = CloudStats { points_in: points.len(), ..Default::default() };
     let mut cells: BTreeMap<[i64; 3], Vec<[f64; 3]>> = BTreeMap::new();
@@ -636,6 +669,10 @@ pub fn sense_cloud(
         }
         if noise_free.iter().any(|o| o.signed_distance(&Point3::from(q)) <= settings.drop_near_noise_free_m) {
             stats.near_noise_free += 1;
+            continue;
+        }
+        if near_robot(&Point3::from(q)) {
+            stats.near_robot += 1;
             continue;
         }
         cells.entry(cell_of(&q, settings.voxel_m)).or_default().push(q);
@@ -816,7 +853,7 @@ mod tests {
             crop_m: Some([-1.0, -1.0, 0.0, 2.0, 1.0, 2.0]),
             ..Default::default()
         };
-        let (spheres, stats) = sense_cloud(&cloud, std::slice::from_ref(&table), &settings).unwrap();
+        let (spheres, stats) = sense_cloud(&cloud, std::slice::from_ref(&table), None, &settings).unwrap();
         assert_eq!(stats.outside_crop, 200);
         assert_eq!(stats.near_noise_free, 500);
         assert_eq!(stats.points_kept, 3000);
@@ -841,7 +878,7 @@ mod tests {
         assert_eq!(stats.radius_range_m[1], spheres.iter().map(|s| s.radius_m).fold(0.0, f64::max));
         // One cell by hand: the centre is the points' mean, the radius reaches the farthest.
         let four = [[0.001, 0.001, 0.001], [0.031, 0.001, 0.001], [0.001, 0.031, 0.001], [0.001, 0.001, 0.039]];
-        let (one, _) = sense_cloud(&four, &[], &CloudSettings::default()).unwrap();
+        let (one, _) = sense_cloud(&four, &[], None, &CloudSettings::default()).unwrap();
         assert_eq!(one.len(), 1);
         let mean = [0.0085, 0.0085, 0.0105];
         assert!((0..3).all(|a| (one[0].centre[a] - mean[a]).abs() < 1e-12), "{:?}", one[0].centre);
@@ -849,9 +886,47 @@ mod tests {
         assert!((one[0].radius_m - (far + 0.01)).abs() < 1e-12, "{}", one[0].radius_m);
         // min_points drops sparse cells.
         let sparse = CloudSettings { min_points: 1000, ..settings.clone() };
-        let (s2, st2) = sense_cloud(&cloud, &[table], &sparse).unwrap();
+        let (s2, st2) = sense_cloud(&cloud, &[table], None, &sparse).unwrap();
         assert!(s2.is_empty() && st2.in_sparse_cells == 3000);
         let bad = CloudSettings { voxel_m: 0.0, ..settings };
-        assert!(sense_cloud(&cloud, &[], &bad).unwrap_err().to_string().contains("voxel_m"));
+        assert!(sense_cloud(&cloud, &[], None, &bad).unwrap_err().to_string().contains("voxel_m"));
+    }
+
+    #[test]
+    fn the_robots_own_returns_are_dropped() {
+        let robot = RobotModel::fetch();
+        let mut poses = robot.new_poses();
+        robot.fk_unchecked(&ssdf_robot::fetch::FETCH_TUCK, &mut poses);
+        // Points 1 cm outside every collision sphere of the robot at tuck (its own returns),
+        // and one object far from it.
+        let mut cloud = Vec::new();
+        let mut own = 0;
+        for l in 0..robot.links().len() {
+            let w = poses.world_from_link(l);
+            for s in &robot.links()[l].shapes {
+                if let ssdf_robot::Geometry::Sphere { radius_m } = s.geometry {
+                    let c = w * s.link_from_shape * Point3::origin();
+                    let p = [c.x, c.y, c.z + radius_m + 0.01];
+                    // Kept only if no other part of the robot is nearer (an independent check
+                    // of the 3 cm rule would need the robot's distance; the sphere's own is 1 cm).
+                    cloud.push(p);
+                    own += 1;
+                }
+            }
+        }
+        for i in 0..100 {
+            cloud.push([1.5 + 0.001 * i as f64, 0.0, 0.8]);
+        }
+        let (spheres, stats) = sense_cloud(&cloud, &[], Some((&robot, &poses)), &CloudSettings::default()).unwrap();
+        assert_eq!(stats.near_robot, own);
+        assert_eq!(stats.points_kept, 100);
+        assert!(spheres.iter().all(|s| s.centre[0] > 1.4));
+        // Off, or with a margin below 1 cm, they are kept.
+        let off = CloudSettings { drop_near_robot_m: 0.0, ..Default::default() };
+        let (_, st) = sense_cloud(&cloud, &[], Some((&robot, &poses)), &off).unwrap();
+        assert_eq!((st.near_robot, st.points_kept), (0, own + 100));
+        let tight = CloudSettings { drop_near_robot_m: 0.005, ..Default::default() };
+        let (_, st) = sense_cloud(&cloud, &[], Some((&robot, &poses)), &tight).unwrap();
+        assert!(st.near_robot < own, "{} of {own}", st.near_robot);
     }
 }
