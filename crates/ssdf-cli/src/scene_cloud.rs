@@ -9,8 +9,9 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssdf_robot::RobotModel;
 use ssdf_scene::{
-    read_cloud, sense_cloud, solve_ik, state_risk_estimate, CloudFormat, CloudSettings, CloudStats, CollisionWorld,
-    Contact, GoalPose, IkSettings, IkStatus, Obstacle, Pose, Problem, RobotSpec, SensedSphere, SensingModel,
+    read_cloud, sample_cloud, sense_cloud, solve_ik, state_risk_estimate, write_ply, CloudFormat, CloudSettings,
+    CloudStats, CollisionWorld, Contact, GoalPose, IkSettings, IkStatus, Obstacle, Pose, Problem, RobotSpec,
+    SensedSphere, SensingModel,
 };
 
 use crate::robot_cmd::RobotArgs;
@@ -48,7 +49,8 @@ pub struct FromCloudArgs {
     #[arg(long, value_name = "X,Y,Z,QX,QY,QZ,QW", allow_hyphen_values = true)]
     pub base_from_cloud: Option<String>,
     /// Obstacles known exactly (the table): a MoveIt PlanningScene YAML whose objects are in
-    /// the base frame (box, cylinder, sphere primitives); all of them are noise-free.
+    /// the base frame (box, cylinder, sphere primitives; all of them noise-free), or an ssdf
+    /// problem file (`.json`; its `noise_free` obstacles).
     #[arg(long, value_name = "FILE")]
     pub noise_free: Option<PathBuf>,
     /// Keep only points inside this box of the base frame: x_min,y_min,z_min,x_max,y_max,z_max (m).
@@ -237,6 +239,7 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
         bail!("{cname}: no point with finite coordinates ({} invalid)", cloud.invalid);
     }
     let noise_free = match &a.noise_free {
+        Some(f) if f.extension().is_some_and(|e| e == "json") => Problem::read(f)?.noise_free,
         Some(f) => ssdf_scene::mbm::read_scene(f)?,
         None => Vec::new(),
     };
@@ -376,5 +379,53 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
         };
         println!("{}", serde_json::to_string_pretty(&j)?);
     }
+    Ok(())
+}
+
+/// Arguments of `ssdf scene sample-cloud`.
+///
+/// Example: ssdf scene sample-cloud p.json --out scan.ply --spacing 0.01 --noise 0.002
+#[derive(Args, Debug)]
+pub struct SampleCloudArgs {
+    /// Problem file whose true objects (and noise-free obstacles) are sampled.
+    pub file: PathBuf,
+    /// Output cloud (binary PLY).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Mean distance between samples (m): 1 / spacing² points per m² of surface.
+    #[arg(long, default_value_t = 0.01, allow_hyphen_values = true)]
+    pub spacing: f64,
+    /// Per-coordinate Gaussian noise of each point (m; a depth sensor's own noise).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub noise: f64,
+    /// Sample only the true (sensed) objects, not the noise-free obstacles.
+    #[arg(long)]
+    pub objects_only: bool,
+    /// Seed of the samples.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Runs `ssdf scene sample-cloud`: a synthetic point cloud of a problem's surfaces (every face,
+/// no occlusion), to try `ssdf scene from-cloud` without a sensor.
+pub fn run_sample_cloud(a: SampleCloudArgs) -> Result<()> {
+    if !(a.spacing.is_finite() && a.spacing >= 0.001) {
+        bail!("--spacing must be at least 0.001 m, got {}", a.spacing);
+    }
+    if !(a.noise.is_finite() && a.noise >= 0.0) {
+        bail!("--noise must be ≥ 0 m, got {}", a.noise);
+    }
+    let p = Problem::read(&a.file)?;
+    let mut obstacles = p.true_geometry.clone();
+    if !a.objects_only {
+        obstacles.extend(p.noise_free.iter().cloned());
+    }
+    if obstacles.is_empty() {
+        bail!("{}: the problem has no true geometry to sample", a.file.display());
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let pts = sample_cloud(&obstacles, 1.0 / (a.spacing * a.spacing), a.noise, &mut rng);
+    write_ply(&a.out, &pts)?;
+    eprintln!("wrote {}: {} points on {} obstacles", a.out.display(), pts.len(), obstacles.len());
     Ok(())
 }

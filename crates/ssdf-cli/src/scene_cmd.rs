@@ -85,6 +85,11 @@ pub enum SceneCommand {
     ///
     /// Example: ssdf scene from-cloud --cloud scan.ply --noise-free table.yaml --goal-pose 0.7,0,0.9,0,0,0,1 --out p.json
     FromCloud(Box<crate::scene_cloud::FromCloudArgs>),
+    /// Write a synthetic point cloud of a problem's surfaces (binary PLY; every face, no
+    /// occlusion, optional per-point noise), to try `from-cloud` without a sensor.
+    ///
+    /// Example: ssdf scene sample-cloud p.json --out scan.ply --noise 0.002
+    SampleCloud(crate::scene_cloud::SampleCloudArgs),
     /// Check a problem: start/goal validity, sphere count, clearance to the true geometry.
     ///
     /// Example: ssdf scene check p.json --json
@@ -227,6 +232,7 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             eprintln!("wrote {} ({} sensed spheres)", out.display(), p.sensed_spheres.len());
         }
         SceneCommand::FromCloud(args) => crate::scene_cloud::run_from_cloud(*args)?,
+        SceneCommand::SampleCloud(args) => crate::scene_cloud::run_sample_cloud(args)?,
         SceneCommand::Check { file, json } => {
             let (p, robot) = load_problem(&file)?;
             let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.0);

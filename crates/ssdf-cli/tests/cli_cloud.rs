@@ -265,6 +265,38 @@ fn a_point_cloud_becomes_a_problem_that_plans() {
     .unwrap();
     assert!(risk["ci95"][0].as_f64().unwrap() <= plan["risk_bound"].as_f64().unwrap(), "{risk} vs {plan}");
 
+    // `sample-cloud` writes such a cloud itself (every surface at 1 / spacing² points per m²),
+    // and `--noise-free` takes a problem file's noise-free obstacles as well.
+    let synth = dir.join("synth.ply");
+    ok(&ssdf(&["scene", "sample-cloud", &s(&gen), "--out", &s(&synth), "--spacing", "0.02", "--seed", "1"]));
+    let area = |o: &Shape| match o.kind.as_str() {
+        "box" => 2.0 * (o.dims[0] * o.dims[1] + o.dims[1] * o.dims[2] + o.dims[0] * o.dims[2]),
+        "cylinder" => 2.0 * std::f64::consts::PI * o.dims[0] * (o.dims[0] + o.dims[1]),
+        _ => 4.0 * std::f64::consts::PI * o.dims[0] * o.dims[0],
+    };
+    let expected: usize =
+        objects.iter().chain(&fixed).map(|o| ((area(o) * (1.0 / (0.02 * 0.02))).round() as usize).max(1)).sum();
+    let mine = dir.join("mine.json");
+    let v: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
+        "scene",
+        "from-cloud",
+        "--cloud",
+        &s(&synth),
+        "--noise-free",
+        &s(&gen),
+        "--start",
+        &start,
+        "--goal",
+        &goal,
+        "--out",
+        &s(&mine),
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(v["points_in"].as_u64().unwrap() as usize, expected);
+    assert!(v["spheres"].as_u64().unwrap() > 100);
+    fails_with(&ssdf(&["scene", "sample-cloud", &s(&gen), "--out", &s(&synth), "--spacing", "0"]), "--spacing");
+
     // Errors: nothing written.
     let bad = dir.join("bad.json");
     let bad_s = s(&bad);

@@ -705,6 +705,51 @@ pub fn sense_cloud(
     Ok((spheres, stats))
 }
 
+/// A synthetic cloud: points uniformly on the surfaces of `obstacles` (every face, no
+/// occlusion), `points_per_m2` on average (each obstacle gets round(area × density) points,
+/// at least one), each coordinate perturbed by N(0, noise_m²) (a depth sensor's own noise;
+/// not the sensing model's σ, which moves whole sphere centres). Seeded through `rng`.
+pub fn sample_cloud<R: rand::Rng + ?Sized>(
+    obstacles: &[Obstacle],
+    points_per_m2: f64,
+    noise_m: f64,
+    rng: &mut R,
+) -> Vec<[f64; 3]> {
+    use rand_distr::Distribution;
+    let normal = rand_distr::Normal::new(0.0, noise_m.max(0.0)).expect("finite σ");
+    let mut out = Vec::new();
+    for o in obstacles {
+        let iso = o.pose.isometry();
+        let n = ((o.shape.area() * points_per_m2).round() as usize).max(1);
+        for _ in 0..n {
+            let p = iso * o.shape.sample_surface(rng);
+            let e = if noise_m > 0.0 { [0; 3].map(|_| normal.sample(rng)) } else { [0.0; 3] };
+            out.push([p.x + e[0], p.y + e[1], p.z + e[2]]);
+        }
+    }
+    out
+}
+
+/// Writes points as a binary little-endian PLY (`float x, y, z`), atomically.
+pub fn write_ply(path: &Path, points: &[[f64; 3]]) -> Result<(), SceneError> {
+    let p = path.display().to_string();
+    let mut b = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment written by ssdf\nelement vertex {}\nproperty float x\n\
+         property float y\nproperty float z\nend_header\n",
+        points.len()
+    )
+    .into_bytes();
+    b.reserve(points.len() * 12);
+    for q in points {
+        for c in q {
+            b.extend((*c as f32).to_le_bytes());
+        }
+    }
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, b).map_err(|source| SceneError::Io { path: p.clone(), source })?;
+    std::fs::rename(&tmp, path).map_err(|source| SceneError::Io { path: p, source })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -928,5 +973,30 @@ mod tests {
         let tight = CloudSettings { drop_near_robot_m: 0.005, ..Default::default() };
         let (_, st) = sense_cloud(&cloud, &[], Some((&robot, &poses)), &tight).unwrap();
         assert!(st.near_robot < own, "{} of {own}", st.near_robot);
+    }
+
+    #[test]
+    fn synthetic_clouds_lie_on_the_surfaces_and_round_trip_through_ply() {
+        let o = Obstacle {
+            name: "box".into(),
+            shape: Primitive::Box { size_m: [0.2, 0.1, 0.3] },
+            pose: Pose { position: [0.5, 0.1, 0.8], orientation_xyzw: [0.0, 0.0, 0.3826834, 0.9238795] },
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let pts = sample_cloud(std::slice::from_ref(&o), 10_000.0, 0.0, &mut rng);
+        assert_eq!(pts.len(), (o.shape.area() * 10_000.0).round() as usize);
+        assert!(pts.iter().all(|p| o.signed_distance(&Point3::from(*p)).abs() < 1e-9));
+        let noisy = sample_cloud(std::slice::from_ref(&o), 10_000.0, 0.005, &mut rng);
+        let rms = (noisy.iter().map(|p| o.signed_distance(&Point3::from(*p)).powi(2)).sum::<f64>()
+            / noisy.len() as f64)
+            .sqrt();
+        assert!(rms > 0.002 && rms < 0.008, "{rms}");
+        let dir = std::env::temp_dir().join(format!("ssdf-cloud-ply-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("c.ply");
+        write_ply(&f, &pts).unwrap();
+        let back = read_cloud(&f, CloudFormat::Auto).unwrap();
+        assert!(close(&back.points, &pts, 1e-6));
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -14,7 +14,9 @@ pub mod mbm;
 pub mod primitives;
 pub mod problem;
 
-pub use cloud::{parse_cloud, read_cloud, sense_cloud, Cloud, CloudFormat, CloudSettings, CloudStats};
+pub use cloud::{
+    parse_cloud, read_cloud, sample_cloud, sense_cloud, write_ply, Cloud, CloudFormat, CloudSettings, CloudStats,
+};
 pub use collision::{densify, segment_steps, CollisionWorld, Contact, MOTION_RESOLUTION};
 pub use covering::{cover, Covering, CoveringSettings};
 pub use error::SceneError;
