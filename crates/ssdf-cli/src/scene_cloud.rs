@@ -279,16 +279,12 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
             let mut best: Option<(f64, Vec<f64>)> = None;
             let mut closest = (f64::INFINITY, f64::INFINITY);
-            for _ in 0..a.goal_candidates {
-                let out = solve_ik(
-                    &robot,
-                    tip,
-                    &target.isometry(),
-                    Some(&world),
-                    Some(&start),
-                    &IkSettings::default(),
-                    &mut rng,
-                );
+            for k in 0..a.goal_candidates {
+                // The first solve starts at the start configuration, the others at random ones
+                // (different solutions to choose from).
+                let initial = (k == 0).then_some(start.as_slice());
+                let out =
+                    solve_ik(&robot, tip, &target.isometry(), Some(&world), initial, &IkSettings::default(), &mut rng);
                 closest = (closest.0.min(out.position_error_m), closest.1.min(out.orientation_error_rad));
                 if let (IkStatus::Solved, Some(q)) = (out.status, out.q) {
                     let risk = state_risk_estimate(&robot, &q, &sphere_list, a.sigma);

@@ -296,6 +296,33 @@ fn a_point_cloud_becomes_a_problem_that_plans() {
     assert_eq!(v["points_in"].as_u64().unwrap() as usize, expected);
     assert!(v["spheres"].as_u64().unwrap() > 100);
     fails_with(&ssdf(&["scene", "sample-cloud", &s(&gen), "--out", &s(&synth), "--spacing", "0"]), "--spacing");
+    // A goal pose instead of a goal configuration: IK's solution reaches it (checked by FK).
+    let gp = &p["goal_pose"]["pose"];
+    let pose: Vec<f64> = [&gp["position"], &gp["orientation_xyzw"]]
+        .iter()
+        .flat_map(|v| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+        .collect();
+    let pose_s = pose.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",");
+    let by_ik = dir.join("ik.json");
+    ok(&ssdf(&[
+        "scene",
+        "from-cloud",
+        "--cloud",
+        &s(&synth),
+        "--noise-free",
+        &s(&gen),
+        "--goal-pose",
+        &pose_s,
+        "--out",
+        &s(&by_ik),
+    ]));
+    let q: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&by_ik).unwrap()).unwrap();
+    let fk: serde_json::Value =
+        serde_json::from_str(&ok(&ssdf(&["robot", "fk", "--q", &csv(&q["goal"]), "--json"]))).unwrap();
+    let t = &fk["links"]["wrist_roll_link"]["translation"];
+    let err = (0..3).map(|i| (t[i].as_f64().unwrap() - pose[i]).powi(2)).sum::<f64>().sqrt();
+    assert!(err < 2e-4, "IK goal misses the pose by {err} m");
+    assert_eq!(q["start"], serde_json::json!([0.1, 1.32, 1.4, -0.2, 1.72, 0.0, 1.66, 0.0]), "tuck by default");
 
     // Errors: nothing written.
     let bad = dir.join("bad.json");

@@ -100,47 +100,33 @@ fn certified_plan_records_and_keeps_its_bound() {
     .unwrap();
     let lo = r["ci95"][0].as_f64().unwrap();
     assert!(lo <= bound, "Monte-Carlo {r} above the certified bound {bound}");
-    let v: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
-        "plan",
-        "--problem",
-        ps,
-        "--model",
-        "oracle",
-        "--candidates",
-        "1",
-        "--chain-normals",
-        "model",
-        "--step-gradient",
-        "model",
-        "--sigma-source",
-        "sensing",
-        "--out",
-        os,
-        "--json",
-    ])))
-    .unwrap();
+    let oracle_plan = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec![
+            "plan",
+            "--problem",
+            ps,
+            "--model",
+            "oracle",
+            "--candidates",
+            "1",
+            "--chain-normals",
+            "model",
+            "--step-gradient",
+            "model",
+            "--out",
+            os,
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        serde_json::from_str(&ok(&ssdf(&args))).unwrap()
+    };
+    let v = oracle_plan(&["--sigma-source", "sensing"]);
     assert_eq!(v["risk_certified_by"], "model");
     assert_eq!(v["chain_normals"], "model");
     assert_eq!(v["step_gradient"], "model");
     assert_eq!(v["sigma_source"], "sensing");
     // The exact geometry's σ is the problem's: the sensing σ changes nothing there.
-    let w: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
-        "plan",
-        "--problem",
-        ps,
-        "--model",
-        "oracle",
-        "--candidates",
-        "1",
-        "--chain-normals",
-        "model",
-        "--step-gradient",
-        "model",
-        "--out",
-        os,
-        "--json",
-    ])))
-    .unwrap();
+    let w = oracle_plan(&[]);
     assert_eq!(w["sigma_source"], "model");
     assert_eq!(w["waypoints"], v["waypoints"]);
     assert_eq!(w["risk_bound"], v["risk_bound"]);
