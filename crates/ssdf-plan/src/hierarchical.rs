@@ -180,7 +180,9 @@ pub enum PairSigma {
     /// model's μ: its errors are no longer hedged by a wider σ. Measured with the shipped
     /// network on 250 generated problems (`docs/RESULTS.md` point 4(n)): 237 solved against
     /// 227 with [`PairSigma::Model`], 1 solved path above its bound (236 of 237 within), mean
-    /// Monte-Carlo risk of the solved 0.018–0.021 against 0.013–0.015.
+    /// Monte-Carlo risk of the solved 0.018–0.021 against 0.013–0.015; on MotionBenchMaker's
+    /// own problems, off the network's training focus, 4 of 19 solved paths above their bound
+    /// against 1 of 18.
     Sensing {
         /// The sensing model's per-axis σ (m), the problem's `sensing.sigma_m`.
         sigma_m: f64,
