@@ -231,7 +231,8 @@ pub struct PlannerOverrides {
     /// own error (σ² ≈ σ*² + e²); `sensing` = the problem's sensing σ, with the network's μ —
     /// trusting its μ (measured with the shipped network on 250 generated problems: 237
     /// solved against 227, 1 solved path above its bound, mean Monte-Carlo risk 0.018–0.021
-    /// against 0.013–0.015; docs/RESULTS.md point 4(n)). The same with `--model oracle`.
+    /// against 0.013–0.015; on MotionBenchMaker's problems 4 of 19 above their bound against
+    /// 1 of 18: not the default; docs/RESULTS.md point 4(n)). The same with `--model oracle`.
     #[arg(long, value_enum)]
     pub sigma_source: Option<SigmaSourceArg>,
 }
