@@ -465,12 +465,14 @@ fn parse_pcd(bytes: &[u8], context: &str, push: &mut impl FnMut(f64, f64, f64)) 
             }
         }
         "binary" => {
-            if body.len() < npoints * record {
+            let need =
+                npoints.checked_mul(record).ok_or_else(|| parse_err(context, "POINTS × record size overflows"))?;
+            if body.len() < need {
                 return Err(parse_err(
                     context,
                     format!(
                         "truncated: {npoints} points of {record} bytes need {} bytes of data, the file has {}",
-                        npoints * record,
+                        need,
                         body.len()
                     ),
                 ));
