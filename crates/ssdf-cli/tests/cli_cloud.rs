@@ -276,23 +276,16 @@ fn a_point_cloud_becomes_a_problem_that_plans() {
     };
     let expected: usize =
         objects.iter().chain(&fixed).map(|o| ((area(o) * (1.0 / (0.02 * 0.02))).round() as usize).max(1)).sum();
+    // `from-cloud` on the synthetic cloud with the problem file's noise-free obstacles.
+    let from_synth = |extra: &[&str], out: &Path| -> String {
+        let (cloud_s, gen_s, out_s) = (s(&synth), s(&gen), s(out));
+        let mut args = vec!["scene", "from-cloud", "--cloud", &cloud_s, "--noise-free", &gen_s, "--out", &out_s];
+        args.extend_from_slice(extra);
+        ok(&ssdf(&args))
+    };
     let mine = dir.join("mine.json");
-    let v: serde_json::Value = serde_json::from_str(&ok(&ssdf(&[
-        "scene",
-        "from-cloud",
-        "--cloud",
-        &s(&synth),
-        "--noise-free",
-        &s(&gen),
-        "--start",
-        &start,
-        "--goal",
-        &goal,
-        "--out",
-        &s(&mine),
-        "--json",
-    ])))
-    .unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&from_synth(&["--start", &start, "--goal", &goal, "--json"], &mine)).unwrap();
     assert_eq!(v["points_in"].as_u64().unwrap() as usize, expected);
     assert!(v["spheres"].as_u64().unwrap() > 100);
     fails_with(&ssdf(&["scene", "sample-cloud", &s(&gen), "--out", &s(&synth), "--spacing", "0"]), "--spacing");
@@ -304,18 +297,7 @@ fn a_point_cloud_becomes_a_problem_that_plans() {
         .collect();
     let pose_s = pose.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",");
     let by_ik = dir.join("ik.json");
-    ok(&ssdf(&[
-        "scene",
-        "from-cloud",
-        "--cloud",
-        &s(&synth),
-        "--noise-free",
-        &s(&gen),
-        "--goal-pose",
-        &pose_s,
-        "--out",
-        &s(&by_ik),
-    ]));
+    from_synth(&["--goal-pose", &pose_s], &by_ik);
     let q: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&by_ik).unwrap()).unwrap();
     let fk: serde_json::Value =
         serde_json::from_str(&ok(&ssdf(&["robot", "fk", "--q", &csv(&q["goal"]), "--json"]))).unwrap();
