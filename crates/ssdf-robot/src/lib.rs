@@ -18,6 +18,7 @@
 //! All quantities are `f64`, metres and radians; frames are named in identifiers
 //! (`world_from_link`, `point_in_world`). "World" is the robot's root (base) frame.
 
+pub mod clearance;
 mod error;
 pub mod fetch;
 mod geometry;
@@ -25,6 +26,7 @@ mod model;
 mod stl;
 mod urdf;
 
+pub use clearance::ClearanceField;
 pub use error::RobotError;
 pub use geometry::{CollisionShape, ConvexHull, Geometry};
 pub use model::{Joint, JointKind, JointLimits, Link, LinkPoses, RobotModel, RobotSummary, SelfCollisionReport};

@@ -7,6 +7,7 @@ use rand::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::clearance::ClearanceField;
 use crate::geometry::{CollisionShape, Geometry};
 use crate::RobotError;
 
@@ -155,6 +156,34 @@ pub struct RobotModel {
     /// For each link, the group indices of the joints that move it.
     pub(crate) link_group_ancestors: Vec<Vec<usize>>,
     pub(crate) tip_link: Option<usize>,
+    /// For each link, a sphere (centre in the link frame, radius in m) enclosing its shapes'
+    /// bounding spheres: the centroid of their centres (radius 0 without shapes).
+    pub(crate) link_bounds_in_link: Vec<(Point3<f64>, f64)>,
+    /// For each link that no group joint moves (and that has shapes): the clearance field of its
+    /// shapes' bounding spheres where it stands, and its bounding centre there (a pose buffer
+    /// whose centre differs, e.g. one never passed through FK, takes the exact path).
+    pub(crate) static_fields: Vec<Option<(ClearanceField, Point3<f64>)>>,
+}
+
+/// Cap of the static links' clearance fields (m): a moving link's bounding sphere up to this
+/// radius is cleared of a static link by one lookup.
+const STATIC_FIELD_CAP_M: f64 = 0.2;
+
+/// The enclosing sphere of a link's shapes, in the link frame: the centroid of the shapes'
+/// bounding centres and the farthest reach from it (plus 1e-12 m, so the world-frame sphere,
+/// rounded differently, still encloses every shape).
+fn link_bound_in_link(link: &Link) -> (Point3<f64>, f64) {
+    if link.shapes.is_empty() {
+        return (Point3::origin(), 0.0);
+    }
+    let sum = link.shapes.iter().fold(Vector3::zeros(), |s, sh| s + sh.bounding_centre_in_link.coords);
+    let centre = Point3::from(sum / link.shapes.len() as f64);
+    let radius = link
+        .shapes
+        .iter()
+        .map(|sh| (sh.bounding_centre_in_link - centre).norm() + sh.bounding_radius_m)
+        .fold(0.0, f64::max);
+    (centre, radius + 1e-12)
 }
 
 /// Link and joint specification used to assemble a model.
@@ -308,6 +337,7 @@ impl RobotModel {
             })
             .collect();
         let distance_links = (0..links.len()).filter(|&l| !links[l].shapes.is_empty()).collect();
+        let link_bounds_in_link = links.iter().map(link_bound_in_link).collect();
         let mut model = Self {
             name,
             links,
@@ -320,6 +350,8 @@ impl RobotModel {
             self_collision_pairs: Vec::new(),
             link_group_ancestors: Vec::new(),
             tip_link: None,
+            link_bounds_in_link,
+            static_fields: Vec::new(),
         };
         let default_group: Vec<usize> =
             (0..model.joints.len()).filter(|&j| model.joints[j].kind != JointKind::Fixed).collect();
@@ -357,7 +389,27 @@ impl RobotModel {
         self.group = group;
         self.group_index = group_index;
         self.link_group_ancestors = ancestors;
+        self.refresh_static_fields();
         Ok(())
+    }
+
+    /// Rebuilds [`RobotModel::static_fields`] (after the group or a held value changed).
+    fn refresh_static_fields(&mut self) {
+        self.static_fields = vec![None; self.links.len()];
+        let mut poses = self.new_poses();
+        // Any configuration: the static links' poses do not depend on it.
+        self.fk_unchecked(&vec![0.0; self.group.len()], &mut poses);
+        let fields = (0..self.links.len())
+            .map(|l| {
+                if !self.link_group_ancestors[l].is_empty() || self.links[l].shapes.is_empty() {
+                    return None;
+                }
+                let radii: Vec<f64> = self.links[l].shapes.iter().map(|s| s.bounding_radius_m).collect();
+                let field = ClearanceField::new(&poses.shape_centres_in_world[l], &radii, STATIC_FIELD_CAP_M);
+                Some((field, poses.link_bounds_in_world[l].0))
+            })
+            .collect();
+        self.static_fields = fields;
     }
 
     /// Chooses the planning group by joint names (in the given order). All other joints are
@@ -385,6 +437,7 @@ impl RobotModel {
             }
         }
         self.held_values[j] = value;
+        self.refresh_static_fields();
         Ok(())
     }
 
@@ -565,23 +618,15 @@ impl RobotModel {
         }
         for (l, link) in self.links.iter().enumerate() {
             let w = &poses.world_from_link[l];
-            let centres = &mut poses.shape_centres_in_world[l];
-            let mut sum = Vector3::zeros();
-            for (c, shape) in centres.iter_mut().zip(&link.shapes) {
-                *c = w * shape.bounding_centre_in_link;
-                sum += c.coords;
+            // One rotation matrix per link, then a matrix-vector product per shape (cheaper
+            // than a quaternion rotation each).
+            let rotation = w.rotation.to_rotation_matrix();
+            let translation = w.translation.vector;
+            for (c, shape) in poses.shape_centres_in_world[l].iter_mut().zip(&link.shapes) {
+                *c = Point3::from(rotation * shape.bounding_centre_in_link.coords + translation);
             }
-            if centres.is_empty() {
-                poses.link_bounds_in_world[l] = (Point3::from(w.translation.vector), 0.0);
-                continue;
-            }
-            let centre = Point3::from(sum / centres.len() as f64);
-            let radius = centres
-                .iter()
-                .zip(&link.shapes)
-                .map(|(c, sh)| (c - centre).norm() + sh.bounding_radius_m)
-                .fold(0.0, f64::max);
-            poses.link_bounds_in_world[l] = (centre, radius);
+            let (centre, radius) = self.link_bounds_in_link[l];
+            poses.link_bounds_in_world[l] = (Point3::from(rotation * centre.coords + translation), radius);
         }
     }
 
@@ -652,19 +697,51 @@ impl RobotModel {
     }
 
     /// True if the two links' geometries intersect (touching counts) at `poses`.
+    ///
+    /// Broad phase: the links' enclosing spheres, then each shape's bounding sphere against the
+    /// other link's; a link that never moves (the base) clears the other link's shapes by its
+    /// clearance field, one lookup each.
     pub fn links_intersect(&self, poses: &LinkPoses, a: usize, b: usize) -> bool {
-        let (wa, wb) = (&poses.world_from_link[a], &poses.world_from_link[b]);
         let (bound_a, bound_b) = (poses.link_bounds_in_world[a], poses.link_bounds_in_world[b]);
         let outer = bound_a.1 + bound_b.1;
         if (bound_a.0 - bound_b.0).norm_squared() > outer * outer {
             return false;
         }
+        let field_of = |l: usize| match self.static_fields.get(l) {
+            Some(Some((f, c))) if *c == poses.link_bounds_in_world[l].0 => Some(f),
+            _ => None,
+        };
+        let (fixed, moving, field) = match (field_of(a), field_of(b)) {
+            (Some(f), None) => (a, b, f),
+            (None, Some(f)) => (b, a, f),
+            _ => return self.shapes_intersect(poses, a, b, |_, _| true),
+        };
+        let bound_m = poses.link_bounds_in_world[moving];
+        if field.clears(&bound_m.0, bound_m.1) {
+            return false;
+        }
+        let shapes_m = &self.links[moving].shapes;
+        let cms = &poses.shape_centres_in_world[moving];
+        self.shapes_intersect(poses, moving, fixed, |i, _| !field.clears(&cms[i], shapes_m[i].bounding_radius_m))
+    }
+
+    /// The shape-level test of [`RobotModel::links_intersect`] over the shapes `i` of `a` that
+    /// `keep(i, centre)` lets through.
+    fn shapes_intersect(
+        &self,
+        poses: &LinkPoses,
+        a: usize,
+        b: usize,
+        keep: impl Fn(usize, &Point3<f64>) -> bool,
+    ) -> bool {
+        let (wa, wb) = (&poses.world_from_link[a], &poses.world_from_link[b]);
+        let bound_b = poses.link_bounds_in_world[b];
         let (shapes_a, shapes_b) = (&self.links[a].shapes, &self.links[b].shapes);
         let (cas, cbs) = (&poses.shape_centres_in_world[a], &poses.shape_centres_in_world[b]);
-        for (sa, &ca) in shapes_a.iter().zip(cas) {
+        for (i, (sa, &ca)) in shapes_a.iter().zip(cas).enumerate() {
             // Most of a's shapes are rejected against b's enclosing sphere at once.
             let outer = sa.bounding_radius_m + bound_b.1;
-            if (ca - bound_b.0).norm_squared() > outer * outer {
+            if (ca - bound_b.0).norm_squared() > outer * outer || !keep(i, &ca) {
                 continue;
             }
             for (sb, &cb) in shapes_b.iter().zip(cbs) {
@@ -684,6 +761,21 @@ impl RobotModel {
             }
         }
         false
+    }
+
+    /// [`RobotModel::self_collision`] without any broad phase: every shape of every pair against
+    /// every shape of the other link (the reference for tests).
+    pub fn self_collision_brute_force(&self, poses: &LinkPoses) -> bool {
+        self.self_collision_pairs.iter().any(|&(a, b)| {
+            let (wa, wb) = (&poses.world_from_link[a], &poses.world_from_link[b]);
+            self.links[a].shapes.iter().any(|sa| {
+                self.links[b].shapes.iter().any(|sb| {
+                    let (pa, pb) = (wa * sa.link_from_parry, wb * sb.link_from_parry);
+                    parry3d_f64::query::intersection_test(&pa, sa.parry.as_ref(), &pb, sb.parry.as_ref())
+                        .unwrap_or(true)
+                })
+            })
+        })
     }
 
     /// True if any self-collision pair intersects at `poses`.

@@ -97,11 +97,18 @@ fn self_collision_matches_brute_force_sphere_check() {
     for _ in 0..3000 {
         m.sample_configuration(&mut rng, &mut q);
         m.fk(&q, &mut poses).unwrap();
-        let brute = m.self_collision_pairs().iter().any(|&(a, b)| {
-            m.link_spheres_in_world(&poses, a)
-                .any(|(ca, ra)| m.link_spheres_in_world(&poses, b).any(|(cb, rb)| (ca - cb).norm() <= ra + rb))
-        });
+        // Pair by pair (the base's pairs go through its clearance field, the others through
+        // the bounding spheres): the direct sphere-sphere test.
+        let mut brute = false;
+        for &(a, b) in m.self_collision_pairs() {
+            let direct = m
+                .link_spheres_in_world(&poses, a)
+                .any(|(ca, ra)| m.link_spheres_in_world(&poses, b).any(|(cb, rb)| (ca - cb).norm() <= ra + rb));
+            assert_eq!(m.links_intersect(&poses, a, b), direct, "q={q:?} pair {a} {b}");
+            brute |= direct;
+        }
         assert_eq!(m.self_collision(&poses), brute, "q={q:?}");
+        assert_eq!(m.self_collision_brute_force(&poses), brute, "q={q:?}");
         hits += brute as usize;
         total += 1;
     }
@@ -149,6 +156,17 @@ fn mesh_fetch_self_collision_is_sane() {
         both += (s && h) as usize;
     }
     assert!(agree > 1800 && both > 100, "agree {agree} / 2000, both colliding {both}");
+    // The broad phase (the base's clearance field of its hulls' bounding spheres included)
+    // against every hull pair.
+    let mut hits = 0;
+    for _ in 0..2000 {
+        m.sample_configuration(&mut rng, &mut q);
+        m.fk(&q, &mut poses).unwrap();
+        let brute = m.self_collision_brute_force(&poses);
+        assert_eq!(m.self_collision(&poses), brute, "q={q:?}");
+        hits += brute as usize;
+    }
+    assert!(hits > 50 && hits < 1950, "{hits} of 2000 in self-collision");
 }
 
 fn write(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {

@@ -1,5 +1,6 @@
-//! Criterion benchmarks: a state check against ~700 (a generated problem) and 1000 spheres with
-//! the grid broad phase vs the brute-force reference, and IK on the 50 generated goals
+//! Criterion benchmarks: FK, a state check of free states (the candidates' world, spheres × 1.4)
+//! and of random states against ~700 (a generated problem) and 1000 spheres with the broad phase
+//! (clearance fields, grid) vs the brute-force reference, and IK on the 50 generated goals
 //! (success rate and time, printed once). Seeds are fixed and printed.
 //!
 //! Run: `cargo bench -p ssdf-scene --bench scene`
@@ -36,7 +37,40 @@ fn bench(c: &mut Criterion) {
         })
         .collect();
     let mut poses = robot.new_poses();
+    // Free states of the candidates' world (spheres × 1.4): most states RRT-Connect checks are
+    // free, and a free state is the full check (no early exit at a first contact).
+    let world_14 = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.4);
+    let mut free: Vec<Vec<f64>> = Vec::new();
+    while free.len() < 256 {
+        robot.sample_configuration(&mut rng, &mut q);
+        let t = rng.gen_range(0.0..0.5);
+        let near_start: Vec<f64> = p.start.iter().zip(&q).map(|(a, b)| a + t * (b - a)).collect();
+        if world_14.config_valid(&robot, &near_start, &mut poses) {
+            free.push(near_start);
+        }
+    }
     let mut i = 0;
+    c.bench_function("fk", |b| {
+        b.iter(|| {
+            i = (i + 1) % free.len();
+            robot.fk_unchecked(&free[i], &mut poses);
+            black_box(&poses);
+        })
+    });
+    c.bench_function("state_check_free_states_grid", |b| {
+        b.iter(|| {
+            i = (i + 1) % free.len();
+            robot.fk_unchecked(&free[i], &mut poses);
+            black_box(world_14.state_valid(&robot, &poses))
+        })
+    });
+    c.bench_function("state_check_free_states_brute_force", |b| {
+        b.iter(|| {
+            i = (i + 1) % free.len();
+            robot.fk_unchecked(&free[i], &mut poses);
+            black_box(world_14.state_valid_brute_force(&robot, &poses))
+        })
+    });
     for (name, w) in [("state_check_706_spheres", &world), ("state_check_1000_spheres", &world_1000)] {
         c.bench_function(&format!("{name}_grid"), |b| {
             b.iter(|| {

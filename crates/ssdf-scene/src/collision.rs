@@ -1,13 +1,16 @@
 //! Collision checking of the robot against noise-free obstacles, a set of (possibly inflated)
 //! spheres, and itself; state and straight-line motion validity.
 //!
-//! Broad phase: every robot shape's bounding sphere is tested against the obstacles' bounding
-//! spheres, and the obstacle spheres sit in a dense uniform grid (10 cm cells), so a state check against
-//! ~1000 spheres touches only the few spheres near each robot shape.
+//! Broad phase: every robot link's and shape's bounding sphere is tested against the obstacles'
+//! bounding spheres, and the obstacle spheres sit in a dense uniform grid (10 cm cells), so a state check against
+//! ~1000 spheres touches only the few spheres near each robot shape. Before the grid, a clearance
+//! field (a lower bound, per 5 cm cell, of the distance from any point of the cell to the nearest
+//! sphere's surface, capped at 15 cm) clears a whole link or shape whose bounding sphere the
+//! bound exceeds with one lookup: most of a free state's shapes never reach the grid.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::shape::SharedShape;
-use ssdf_robot::{Geometry, LinkPoses, RobotModel};
+use ssdf_robot::{ClearanceField, Geometry, LinkPoses, RobotModel};
 
 use crate::primitives::{Obstacle, Primitive};
 
@@ -41,6 +44,10 @@ pub fn densify(path: &[Vec<f64>], spacing: f64) -> Vec<Vec<f64>> {
 }
 
 const CELL_M: f64 = 0.1;
+
+/// Largest clearance the sphere field records (m): a bounding sphere up to this radius can be
+/// cleared by one lookup.
+const FIELD_CAP_M: f64 = 0.15;
 
 /// What a state collides with.
 #[derive(Clone, Debug, PartialEq)]
@@ -82,6 +89,7 @@ pub struct CollisionWorld {
     sphere_centres: Vec<Point3<f64>>,
     sphere_radii: Vec<f64>,
     grid: DenseGrid,
+    field: ClearanceField,
     /// Whether self-collision is checked.
     pub check_self: bool,
 }
@@ -209,7 +217,8 @@ impl CollisionWorld {
         let sphere_centres: Vec<Point3<f64>> = spheres.iter().map(|(c, _)| Point3::from(*c)).collect();
         let sphere_radii: Vec<f64> = spheres.iter().map(|(_, r)| r * (1.0 + inflation)).collect();
         let grid = DenseGrid::new(&sphere_centres, &sphere_radii);
-        Self { obstacles, sphere_centres, sphere_radii, grid, check_self: true }
+        let field = ClearanceField::new(&sphere_centres, &sphere_radii, FIELD_CAP_M);
+        Self { obstacles, sphere_centres, sphere_radii, grid, field, check_self: true }
     }
 
     /// Number of spheres.
@@ -234,8 +243,13 @@ impl CollisionWorld {
             // obstacle; its shapes are tested only against those).
             let (lc, lr) = poses.link_bound_in_world(l);
             for (flag, o) in near.iter_mut().zip(&self.obstacles) {
-                *flag = o.signed_distance(&lc) <= lr;
+                // The obstacle's bounding sphere first (one squared distance), then its distance.
+                let reach = lr + o.bound_r;
+                *flag = (lc - Point3::from(o.world_from_obstacle.translation.vector)).norm_squared() <= reach * reach
+                    && o.signed_distance(&lc) <= lr;
             }
+            // No sphere within the link's bounding sphere: its shapes skip the spheres.
+            let link_clear = self.field.clears(&lc, lr);
             for (shape, &bc) in link.shapes.iter().zip(poses.shape_centres_in_world(l)) {
                 let br = shape.bounding_sphere_in_link().1;
                 for (oi, o) in self.obstacles.iter().enumerate() {
@@ -263,7 +277,7 @@ impl CollisionWorld {
                         return Some(Contact::Obstacle { link: l, obstacle: oi });
                     }
                 }
-                if self.sphere_centres.is_empty() {
+                if link_clear || self.sphere_centres.is_empty() || self.field.clears(&bc, br) {
                     continue;
                 }
                 // A sphere is filed in every cell its own box (c ± r) touches, so any sphere within
@@ -336,7 +350,7 @@ impl CollisionWorld {
                 }
             }
         }
-        !(self.check_self && robot.self_collision(poses))
+        !(self.check_self && robot.self_collision_brute_force(poses))
     }
 
     /// Checks a configuration: within limits and collision-free.
