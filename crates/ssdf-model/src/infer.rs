@@ -166,11 +166,15 @@ pub struct NeuralSdf {
     pub periodic: Vec<bool>,
 }
 
-const CHUNK: usize = 128;
+/// Most rows per parallel chunk. 256 rather than 128 (2026-12-20): a planner's call of ~360 rows
+/// then runs as two chunks of 180 instead of four of 90, and the matrix products run more
+/// efficiently on taller blocks (per-row cost 4.7 → 3.3 µs from 128 to 512 rows): the same paths
+/// on all 50 paper problems, 3–4 % less planning time summed over them (docs/RESULTS.md point 5).
+const CHUNK: usize = 256;
 
 /// Rows per parallel chunk: at most [`CHUNK`], and a chunk count that is a multiple of the
 /// thread count, so that every core gets the same number of rows (a planner's calls hold a few
-/// hundred points: 270 rows in chunks of 128 leave one core a third idle).
+/// hundred points: 270 rows in chunks of 128 would leave one core a third idle).
 fn chunk_rows(rows: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
     let chunks = rows.div_ceil(CHUNK).div_ceil(threads) * threads;

@@ -49,6 +49,10 @@ fn bench(c: &mut Criterion) {
             free.push(near_start);
         }
     }
+    // Building a world (the sphere grid and clearance field): once per plan and method.
+    c.bench_function("world_build_706_spheres_x1.4", |b| {
+        b.iter(|| black_box(CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.4).sphere_count()))
+    });
     let mut i = 0;
     c.bench_function("fk", |b| {
         b.iter(|| {
