@@ -405,8 +405,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             let out = multi.outcome;
             // The 0 % run's time counts only where its path is the candidate used.
             row.time_candidate_s = multi.extra_candidate_time_s + if reused { t_cand } else { 0.0 };
-            // Wall clock: attempts after the first run two at a time, so the phases' sums may
-            // exceed it.
+            // Wall clock: two attempts run at a time, so the phases' sums may exceed it.
             row.time_total_s = multi.wall_time_s + if reused { t_cand } else { 0.0 };
             if out.status == SafePlanStatus::NoCandidate {
                 rows.push(row);

@@ -196,7 +196,20 @@ pub fn plan_to_approach<R: rand::Rng + ?Sized>(
     rrt: &RrtSettings,
     rng: &mut R,
 ) -> RrtOutcome {
-    let mut out = rrt_connect(robot, world, start, &states[0], rrt, rng);
+    plan_to_approach_cancellable(robot, world, start, states, rrt, rng, &|| false)
+}
+
+/// [`plan_to_approach`] with [`crate::rrt_connect`]'s cancellation hook.
+pub(crate) fn plan_to_approach_cancellable<R: rand::Rng + ?Sized>(
+    robot: &RobotModel,
+    world: &CollisionWorld,
+    start: &[f64],
+    states: &[Vec<f64>],
+    rrt: &RrtSettings,
+    rng: &mut R,
+    cancel: &dyn Fn() -> bool,
+) -> RrtOutcome {
+    let mut out = crate::rrt_connect::rrt_connect_cancellable(robot, world, start, &states[0], rrt, rng, cancel);
     if out.status == RrtStatus::Solved {
         out.path.extend(states.iter().skip(1).cloned());
     }

@@ -1028,14 +1028,34 @@ pub fn plan_safe_certified(
     goal_pose: &Isometry3<f64>,
     settings: &SafePlanSettings,
 ) -> SafePlanOutcome {
-    let inputs = AlgInputs { robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings };
+    plan_safe_cancellable(robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings, &|| false)
+}
+
+/// [`plan_safe_certified`] that stops at its next waypoint once `cancel` returns true (status
+/// [`SafePlanStatus::GoalNotReached`], the partial path so far: a run whose outcome will not be
+/// used); with a `cancel` that never returns true, [`plan_safe_certified`] itself.
+#[allow(clippy::too_many_arguments)]
+fn plan_safe_cancellable(
+    robot: &RobotModel,
+    model: &dyn DistanceModel,
+    certifier: Option<&dyn DistanceModel>,
+    spheres: &[([f64; 3], f64)],
+    noise_free: &[Obstacle],
+    candidate: &[Vec<f64>],
+    tip: usize,
+    goal_pose: &Isometry3<f64>,
+    settings: &SafePlanSettings,
+    cancel: &(dyn Fn() -> bool + Sync),
+) -> SafePlanOutcome {
+    let inputs =
+        AlgInputs { robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings, cancel };
     let run = |reverse| plan_safe_one(&inputs, reverse);
     match settings.direction {
         PlanDirection::Forward => run(false),
         PlanDirection::Reverse => run(true),
         PlanDirection::Both => {
             let back = run(true);
-            if back.status == SafePlanStatus::Solved {
+            if back.status == SafePlanStatus::Solved || cancel() {
                 return back;
             }
             let mut fwd = run(false);
@@ -1064,11 +1084,14 @@ struct AlgInputs<'a> {
     tip: usize,
     goal_pose: &'a Isometry3<f64>,
     settings: &'a SafePlanSettings,
+    /// Asked before every step: true = stop (the run's outcome will not be used).
+    cancel: &'a (dyn Fn() -> bool + Sync),
 }
 
 /// One run of Alg. 1 in one direction ([`PlanDirection`]).
 fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
-    let AlgInputs { robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings } = *inputs;
+    let AlgInputs { robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings, cancel } =
+        *inputs;
     let t_total = Instant::now();
     let n = robot.dof();
     let new_planner = |model| Planner {
@@ -1140,7 +1163,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
     let mut iterations = 0usize;
     loop {
         let i = path.len() - 1; // the current waypoint's index
-        if i >= total_steps || iterations >= total_steps + 4 * MAX_RETRIES {
+        if i >= total_steps || iterations >= total_steps + 4 * MAX_RETRIES || cancel() {
             break;
         }
         iterations += 1;
@@ -1481,9 +1504,9 @@ pub struct CandidatesOutcome {
     pub extra_candidate_time_s: f64,
     /// Time spent in Alg. 1 over all attempts (s).
     pub safe_time_s: f64,
-    /// Wall-clock time of the whole call (s). Attempts after the first run two at a time, so
-    /// this may be less than `extra_candidate_time_s + safe_time_s`, which sum each attempt's
-    /// own durations.
+    /// Wall-clock time of the whole call (s). Two attempts run at a time, so this may be less
+    /// than `extra_candidate_time_s + safe_time_s`, which sum the durations of the attempts
+    /// up to the one kept.
     pub wall_time_s: f64,
 }
 
@@ -1496,158 +1519,178 @@ pub struct CandidatesOutcome {
 /// and Alg. 1's risk weight by [`ATTEMPT_RISK_WEIGHT_SCALES`]`[k % 2]` ([`attempt_settings`]);
 /// a candidate straight to the goal (`first`, or planned here with `seed`) is used only where
 /// the approach cannot be built or the first attempt finds no route to the pre-grasp state.
-/// An RRT-Connect run that times out ends the attempts. The first attempt runs alone; the
-/// later ones two at a time (`rayon::join`: Alg. 1 keeps about 1.2 of 2 cores busy), their
-/// results taken in attempt order, so the outcome is the sequential one (test
-/// `concurrent_attempts_equal_sequential_ones`); [`CandidatesOutcome::wall_time_s`] is the
-/// call's wall-clock time. Measured on the paper set with the shipped network (all 50
-/// problems, interleaved with the sequential binary, 2026-12-18): process wall time p95 5.89 →
-/// 4.64 s, summed 73.3 → 62.9 s, median unchanged, the same rows.
+/// An RRT-Connect run that times out ends the attempts.
+///
+/// Two workers (`rayon::join`) take the attempts in order, each the next one not yet taken as
+/// soon as it is free, so attempt 1 runs beside attempt 0 and a short attempt never waits for a
+/// long one (an attempt's RRT-Connect run uses one core, its Alg. 1 about 1.2 of 2). An attempt
+/// above the lowest one solved so far, or above an RRT-Connect timeout, is not started, or is
+/// stopped at its next sample or waypoint; the results are read in attempt order, so the
+/// outcome is the sequential one (test `concurrent_attempts_equal_sequential_ones`), and the
+/// call returns as soon as the lowest solved attempt's predecessors are done.
+/// [`CandidatesOutcome::wall_time_s`] is the call's wall-clock time. Measured on the paper set
+/// with the shipped network (2026-12-20, `ssdf plan` on each of the 50 problems, alternating
+/// with the binary that ran attempt 0 alone and then pairs that waited for each other, both
+/// orders): summed wall time 32.8 / 33.4 s → 24.6 / 24.5 s, p95 2.47 / 2.36 s → 1.71 / 1.86 s,
+/// median 0.29 / 0.28 s → 0.26 / 0.27 s, the same 50 paths. (2026-12-18, pairs against one
+/// attempt after the other: p95 5.89 → 4.64 s, summed 73.3 → 62.9 s.)
 pub fn plan_safe_candidates(
     p: &SafePlanProblem,
     c: &CandidateOptions,
     settings: &SafePlanSettings,
 ) -> CandidatesOutcome {
     use rand::SeedableRng;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::{Mutex, OnceLock};
     let SafePlanProblem { robot, model, certifier, spheres, noise_free, world, start, goal, tip, goal_pose } = *p;
-    let mut best: Option<CandidatesOutcome> = None;
-    let mut extra = 0.0;
-    let mut safe = 0.0;
-    let mut last_status = crate::RrtStatus::Solved;
-    // The approach states of each length in the schedule (the goal fixes them), built on
-    // first use: Some(None) = tried, could not be built.
-    let mut approaches: Vec<Option<Option<ApproachLine>>> = vec![None; ATTEMPT_APPROACH_SCALES.len()];
-    // The candidate straight to the goal with `seed`: passed in, or planned on first need.
-    let straight = |extra: &mut f64| -> (Option<Vec<Vec<f64>>>, crate::RrtStatus) {
-        if let Some(f) = c.first {
-            return (Some(f.to_vec()), crate::RrtStatus::Solved);
-        }
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(c.seed);
-        let out = crate::rrt_connect(robot, world, start, goal, c.rrt, &mut rng);
-        *extra += out.plan_time_s + out.simplify_time_s;
-        ((out.status == crate::RrtStatus::Solved).then_some(out.path), out.status)
-    };
     let wall = Instant::now();
-    let mut tried = 0;
-    let mut failures = Vec::new();
     let n_attempts = c.max_attempts.max(1);
-    // The approach states of attempt k's slot (built here, not inside the concurrent attempts).
-    let mut approach_for = |k: usize, extra: &mut f64| -> Option<ApproachLine> {
+    // The approach states of each length in the schedule (the goal fixes them), built on
+    // first use by whichever attempt needs them first: None inside = could not be built.
+    let approaches: Vec<OnceLock<Option<ApproachLine>>> =
+        (0..ATTEMPT_APPROACH_SCALES.len()).map(|_| OnceLock::new()).collect();
+    let approach_time = Mutex::new(0.0f64);
+    let approach_for = |k: usize| -> Option<ApproachLine> {
         let a = c.approach?;
         let slot = k % ATTEMPT_APPROACH_SCALES.len();
         approaches[slot]
-            .get_or_insert_with(|| {
+            .get_or_init(|| {
                 let t = Instant::now();
                 let a =
                     crate::ApproachSettings { distance_m: a.distance_m * ATTEMPT_APPROACH_SCALES[slot], ..a.clone() };
                 let st = crate::approach_states(robot, world, tip, goal, goal_pose, &a)
                     .map(|st| (st.clone(), crate::approach::tip_travel_m(robot, tip, &st)));
-                *extra += t.elapsed().as_secs_f64();
+                *approach_time.lock().expect("no panics inside") += t.elapsed().as_secs_f64();
                 st
             })
             .clone()
     };
-    // Attempt k ≥ 1: RRT-Connect (seed + k) to the pre-grasp state of `states` (or to the goal),
-    // then Alg. 1 on it. Independent of every other attempt (its own seed, shared inputs read
-    // only), so two of them may run at once.
+    // The lowest attempt solved so far, and the lowest whose RRT-Connect run hit its time limit
+    // (the attempts after it would not have run): attempts above either are not needed.
+    let solved_at = AtomicUsize::new(usize::MAX);
+    let timeout_at = AtomicUsize::new(usize::MAX);
+    let not_needed = |k: usize| solved_at.load(Ordering::Relaxed) < k || timeout_at.load(Ordering::Relaxed) < k;
+    // Alg. 1 on a candidate, stopped early once its attempt is not needed.
+    let alg1 = |k: usize, path: &[Vec<f64>], sk: &SafePlanSettings| -> SafePlanOutcome {
+        plan_safe_cancellable(robot, model, certifier, spheres, noise_free, path, tip, goal_pose, sk, &|| not_needed(k))
+    };
+    // Attempt k: RRT-Connect (seed + k) to the pre-grasp state of attempt k's approach (or to
+    // the goal), then Alg. 1 on it. Independent of every other attempt (its own seed, shared
+    // inputs read only), so attempts may run at once.
     let run_attempt = |k: usize, states: &Option<ApproachLine>| -> Attempt {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(c.seed + k as u64);
+        let cancel = || not_needed(k);
         let out = match states {
-            Some((st, _)) => crate::approach::plan_to_approach(robot, world, start, st, c.rrt, &mut rng),
-            None => crate::rrt_connect(robot, world, start, goal, c.rrt, &mut rng),
+            Some((st, _)) => {
+                crate::approach::plan_to_approach_cancellable(robot, world, start, st, c.rrt, &mut rng, &cancel)
+            }
+            None => crate::rrt_connect::rrt_connect_cancellable(robot, world, start, goal, c.rrt, &mut rng, &cancel),
         };
         let extra = out.plan_time_s + out.simplify_time_s;
         if out.status != crate::RrtStatus::Solved {
             return Attempt { rrt_status: out.status, candidate: None, extra, safe: 0.0 };
         }
-        let sk = attempt_settings(settings, k);
-        let run = plan_safe_certified(robot, model, certifier, spheres, noise_free, &out.path, tip, goal_pose, &sk);
+        let run = alg1(k, &out.path, &attempt_settings(settings, k));
         let safe = run.total_time_s;
         let approach_m = states.as_ref().map(|(_, m)| *m);
         Attempt { rrt_status: out.status, candidate: Some((out.path, approach_m, run)), extra, safe }
     };
-    let mut k = 0;
-    while k < n_attempts {
+    // Attempt 0; its candidate straight to the goal (`first`, or planned here with `seed`) where
+    // the approach cannot be built or no route to its pre-grasp state is found.
+    let first_attempt = || -> Attempt {
+        let states = approach_for(0);
+        let mut extra = 0.0;
+        if states.is_some() {
+            let a = run_attempt(0, &states);
+            if a.candidate.is_some() {
+                return a;
+            }
+            extra = a.extra;
+        }
+        let (path, status) = match c.first {
+            Some(f) => (Some(f.to_vec()), crate::RrtStatus::Solved),
+            None => {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(c.seed);
+                let cancel = || not_needed(0);
+                let out =
+                    crate::rrt_connect::rrt_connect_cancellable(robot, world, start, goal, c.rrt, &mut rng, &cancel);
+                extra += out.plan_time_s + out.simplify_time_s;
+                ((out.status == crate::RrtStatus::Solved).then_some(out.path), out.status)
+            }
+        };
+        let Some(path) = path else {
+            return Attempt { rrt_status: status, candidate: None, extra, safe: 0.0 };
+        };
+        let run = alg1(0, &path, settings);
+        let safe = run.total_time_s;
+        Attempt { rrt_status: status, candidate: Some((path, None, run)), extra, safe }
+    };
+    // Two workers take the attempts in order, each the next one not yet taken, as soon as it is
+    // free; an attempt above the lowest solved one (or above an RRT-Connect timeout) is not
+    // started, or is stopped where it is. Results are read in attempt order below, exactly as if
+    // the attempts had run one after the other.
+    let next = AtomicUsize::new(0);
+    let results: Vec<Mutex<Option<Attempt>>> = (0..n_attempts).map(|_| Mutex::new(None)).collect();
+    let worker = || loop {
+        let k = next.fetch_add(1, Ordering::Relaxed);
+        if k >= n_attempts || not_needed(k) {
+            return;
+        }
+        let a = if k == 0 { first_attempt() } else { run_attempt(k, &approach_for(k)) };
+        if a.rrt_status == crate::RrtStatus::Timeout {
+            timeout_at.fetch_min(k, Ordering::Relaxed);
+        }
+        if a.candidate.as_ref().is_some_and(|(_, _, o)| o.status == SafePlanStatus::Solved) {
+            solved_at.fetch_min(k, Ordering::Relaxed);
+        }
+        *results[k].lock().expect("no panics inside") = Some(a);
+    };
+    rayon::join(worker, worker);
+    let mut extra = *approach_time.lock().expect("no panics inside");
+    let mut safe = 0.0;
+    let mut best: Option<CandidatesOutcome> = None;
+    let mut tried = 0;
+    let mut failures = Vec::new();
+    let mut last_status = crate::RrtStatus::Solved;
+    for (kk, slot) in results.into_iter().enumerate() {
         // An RRT-Connect run that hit its time limit ends the attempts: the next seeds face the
         // same scene (MotionBenchMaker table_pick scene 25 spent 6 × 10 s without this).
         if last_status == crate::RrtStatus::Timeout {
             break;
         }
-        // The first attempt alone (most problems end there, with both cores inside Alg. 1);
-        // the later ones two at a time (Alg. 1 keeps ~1.2 of the 2 cores busy), their results
-        // taken in attempt order, as if run one after the other.
-        let results: Vec<(usize, Attempt)> = if k == 0 {
-            let states = approach_for(0, &mut extra);
-            // The candidate straight to the goal (where the approach cannot be built or the
-            // first attempt finds no route to the pre-grasp state), then Alg. 1 on it.
-            let straight_attempt = |extra: &mut f64| {
-                let (path, status) = straight(extra);
-                let Some(path) = path else {
-                    return Attempt { rrt_status: status, candidate: None, extra: 0.0, safe: 0.0 };
-                };
-                let run =
-                    plan_safe_certified(robot, model, certifier, spheres, noise_free, &path, tip, goal_pose, settings);
-                let safe = run.total_time_s;
-                Attempt { rrt_status: status, candidate: Some((path, None, run)), extra: 0.0, safe }
-            };
-            let attempt = if states.is_none() {
-                straight_attempt(&mut extra)
-            } else {
-                let a = run_attempt(0, &states);
-                if a.candidate.is_some() {
-                    a
-                } else {
-                    extra += a.extra;
-                    straight_attempt(&mut extra)
-                }
-            };
-            vec![(0, attempt)]
-        } else if k + 1 < n_attempts {
-            let (sa, sb) = (approach_for(k, &mut extra), approach_for(k + 1, &mut extra));
-            let (a, b) = rayon::join(|| run_attempt(k, &sa), || run_attempt(k + 1, &sb));
-            vec![(k, a), (k + 1, b)]
-        } else {
-            let sa = approach_for(k, &mut extra);
-            vec![(k, run_attempt(k, &sa))]
-        };
-        k += results.len();
-        for (kk, a) in results {
-            if last_status == crate::RrtStatus::Timeout {
-                break; // the attempt after a timeout would not have run
-            }
-            tried = kk + 1;
-            extra += a.extra;
-            safe += a.safe;
-            last_status = a.rrt_status;
-            let Some((cand, approach_m, out)) = a.candidate else { continue };
-            failures.extend(out.failure);
-            let solved = out.status == SafePlanStatus::Solved;
-            // A reversed partial path does not start at the start: any forward one is kept first.
-            let key = |o: &SafePlanOutcome| (o.reversed, o.final_position_error_m);
-            let better = best.as_ref().is_none_or(|b| key(&out) < key(&b.outcome));
-            if solved || better {
-                best = Some(CandidatesOutcome {
-                    outcome: out,
-                    candidate: cand,
-                    candidate_status: crate::RrtStatus::Solved,
-                    seed: c.seed + kk as u64,
-                    approach_m,
-                    attempts: 0,
-                    attempt_failures: Vec::new(),
-                    extra_candidate_time_s: 0.0,
-                    safe_time_s: 0.0,
-                    wall_time_s: 0.0,
-                });
-            }
-            if solved {
-                let mut b = best.expect("just set");
-                b.attempts = kk + 1;
-                b.attempt_failures = failures;
-                b.extra_candidate_time_s = extra;
-                b.safe_time_s = safe;
-                b.wall_time_s = wall.elapsed().as_secs_f64();
-                return b;
-            }
+        let a = slot.into_inner().expect("no panics inside").expect("every attempt up to the first solved one ran");
+        tried = kk + 1;
+        extra += a.extra;
+        safe += a.safe;
+        last_status = a.rrt_status;
+        let Some((cand, approach_m, out)) = a.candidate else { continue };
+        failures.extend(out.failure);
+        let solved = out.status == SafePlanStatus::Solved;
+        // A reversed partial path does not start at the start: any forward one is kept first.
+        let key = |o: &SafePlanOutcome| (o.reversed, o.final_position_error_m);
+        let better = best.as_ref().is_none_or(|b| key(&out) < key(&b.outcome));
+        if solved || better {
+            best = Some(CandidatesOutcome {
+                outcome: out,
+                candidate: cand,
+                candidate_status: crate::RrtStatus::Solved,
+                seed: c.seed + kk as u64,
+                approach_m,
+                attempts: 0,
+                attempt_failures: Vec::new(),
+                extra_candidate_time_s: 0.0,
+                safe_time_s: 0.0,
+                wall_time_s: 0.0,
+            });
+        }
+        if solved {
+            let mut b = best.expect("just set");
+            b.attempts = kk + 1;
+            b.attempt_failures = failures;
+            b.extra_candidate_time_s = extra;
+            b.safe_time_s = safe;
+            b.wall_time_s = wall.elapsed().as_secs_f64();
+            return b;
         }
     }
     let mut b = best.unwrap_or_else(|| {

@@ -260,6 +260,21 @@ pub fn rrt_connect<R: Rng + ?Sized>(
     settings: &RrtSettings,
     rng: &mut R,
 ) -> RrtOutcome {
+    rrt_connect_cancellable(robot, world, start, goal, settings, rng, &|| false)
+}
+
+/// [`rrt_connect`] that gives up (status [`RrtStatus::NoSolution`], no path) as soon as
+/// `cancel` returns true; it is asked before every sample. With a `cancel` that never returns
+/// true the outcome is [`rrt_connect`]'s, sample for sample.
+pub(crate) fn rrt_connect_cancellable<R: Rng + ?Sized>(
+    robot: &RobotModel,
+    world: &CollisionWorld,
+    start: &[f64],
+    goal: &[f64],
+    settings: &RrtSettings,
+    rng: &mut R,
+    cancel: &dyn Fn() -> bool,
+) -> RrtOutcome {
     let t0 = Instant::now();
     let mut ctx = Ctx { robot, world, poses: robot.new_poses(), range: settings.range };
     let mut out = RrtOutcome {
@@ -287,6 +302,9 @@ pub fn rrt_connect<R: Rng + ?Sized>(
         let mut b = Tree::new(goal);
         let mut a_is_start = true;
         for _ in 0..settings.max_samples {
+            if cancel() {
+                break 'attempts;
+            }
             if t0.elapsed().as_secs_f64() > settings.time_limit_s {
                 out.status = RrtStatus::Timeout;
                 break 'attempts;

@@ -465,28 +465,42 @@ fn geometry_normals_equal_the_exact_models_own() {
     assert!(boole.risk_bound > 2.0 * geo.risk_bound, "parents should matter here: Boole {}", boole.risk_bound);
 }
 
-/// A distance model that knows μ, σ and ∇ₓμ exactly (the oracle's, ∇ₓμ by central
-/// differences of its distances) but whose own ∂μ/∂q is useless (zero): what
-/// `StepGradient::Rigid` needs and `StepGradient::Model` lacks.
-struct SpatialOnly(OracleDistance);
+/// A test double: the exact geometry ([`OracleDistance`]) whose every evaluation is then edited
+/// by `$edit` (`|out| …` on the [`ssdf_model::DistanceEval`]); further trait methods may follow.
+macro_rules! oracle_double {
+    ($(#[$doc:meta])* $name:ident, $edit:expr $(, $($extra:tt)*)?) => {
+        $(#[$doc])*
+        struct $name(OracleDistance);
 
-impl ssdf_model::DistanceModel for SpatialOnly {
-    fn link_names(&self) -> &[String] {
-        self.0.link_names()
-    }
-    fn dof(&self) -> usize {
-        self.0.dof()
-    }
-    fn eval_points(
-        &self,
-        q: &[f64],
-        points: &[[f64; 3]],
-        out: &mut ssdf_model::DistanceEval,
-    ) -> Result<(), ssdf_model::ModelError> {
-        self.0.eval_points(q, points, out)?;
-        out.dmean_dq.iter_mut().for_each(|v| *v = 0.0);
-        Ok(())
-    }
+        impl ssdf_model::DistanceModel for $name {
+            fn link_names(&self) -> &[String] {
+                self.0.link_names()
+            }
+            fn dof(&self) -> usize {
+                self.0.dof()
+            }
+            fn eval_points(
+                &self,
+                q: &[f64],
+                points: &[[f64; 3]],
+                out: &mut ssdf_model::DistanceEval,
+            ) -> Result<(), ssdf_model::ModelError> {
+                self.0.eval_points(q, points, out)?;
+                let edit: fn(&mut ssdf_model::DistanceEval) = $edit;
+                edit(out);
+                Ok(())
+            }
+            $($($extra)*)?
+        }
+    };
+}
+
+oracle_double!(
+    /// A distance model that knows μ, σ and ∇ₓμ exactly (the oracle's, ∇ₓμ by central
+    /// differences of its distances) but whose own ∂μ/∂q is useless (zero): what
+    /// `StepGradient::Rigid` needs and `StepGradient::Model` lacks.
+    SpatialOnly,
+    |out| out.dmean_dq.iter_mut().for_each(|v| *v = 0.0),
     fn eval_pair_jacobians(
         &self,
         q: &[f64],
@@ -512,7 +526,7 @@ impl ssdf_model::DistanceModel for SpatialOnly {
         }
         Ok(())
     }
-}
+);
 
 /// `StepGradient::Rigid` (the default until point 4(m) of docs/RESULTS.md) builds each step's ∂μ/∂q from the model's spatial
 /// gradient and the robot's kinematics, −n̂ᵀJ_link(x). Given exact ∇ₓμ and nothing else, it
@@ -555,27 +569,11 @@ fn rigid_step_gradient_equals_the_exact_one() {
     assert!(!same_path(&blind.path, &exact.path, 1e-5), "the zero ∂μ/∂q should change the plan");
 }
 
-/// A distance model that knows μ and σ exactly (the oracle's) and refuses to give any
-/// gradient: what `StepGradient::Geometry` needs — it must not ask the model for one.
-struct ValuesOnly(OracleDistance);
-
-impl ssdf_model::DistanceModel for ValuesOnly {
-    fn link_names(&self) -> &[String] {
-        self.0.link_names()
-    }
-    fn dof(&self) -> usize {
-        self.0.dof()
-    }
-    fn eval_points(
-        &self,
-        q: &[f64],
-        points: &[[f64; 3]],
-        out: &mut ssdf_model::DistanceEval,
-    ) -> Result<(), ssdf_model::ModelError> {
-        self.0.eval_points(q, points, out)?;
-        out.dmean_dq.iter_mut().for_each(|v| *v = f64::NAN);
-        Ok(())
-    }
+oracle_double!(
+    /// A distance model that knows μ and σ exactly (the oracle's) and refuses to give any
+    /// gradient: what `StepGradient::Geometry` needs — it must not ask the model for one.
+    ValuesOnly,
+    |out| out.dmean_dq.iter_mut().for_each(|v| *v = f64::NAN),
     fn eval_pair_jacobians(
         &self,
         _q: &[f64],
@@ -586,7 +584,7 @@ impl ssdf_model::DistanceModel for ValuesOnly {
     ) -> Result<(), ssdf_model::ModelError> {
         panic!("StepGradient::Geometry asked the model for {} pair gradients", pairs.len());
     }
-}
+);
 
 /// `StepGradient::Geometry` (the default) builds each step's ∂μ/∂q from the robot's exact link
 /// normal at the sensed centre and its kinematics, −n̂ᵀJ_link(x), and asks the model only for μ
@@ -625,16 +623,17 @@ fn geometry_step_gradient_equals_the_exact_one() {
     assert!(exact.risk_bound > 1e-4, "the problem should carry real risk");
 }
 
-/// `plan_safe_candidates` runs the attempts after the first two at a time; the outcome must be
+/// `plan_safe_candidates` runs two attempts at a time, each worker taking the next attempt as
+/// soon as it is free and stopping those above the lowest solved one; the outcome must be
 /// what running them one after the other gives (an independent reference built here from the
 /// public pieces: attempt k = RRT-Connect with seed + k to the pre-grasp state of the approach
 /// scaled by `ATTEMPT_APPROACH_SCALES[k % 3]`, then Alg. 1 with the risk weight scaled by
 /// `ATTEMPT_RISK_WEIGHT_SCALES[k % 2]`): the first solved attempt in order, else the partial
 /// path ending nearest the goal, with the same attempt count, seed, path, bound and
 /// per-attempt failures. Exact geometry, Δ = 0.02 (tight: measured, problem 3's second and
-/// third attempts both solve it — they run together, and the second must be kept —, problems
-/// 9 and 4 are solved by none). Fails when a pair's results are taken in the wrong order, and
-/// when the attempts ignore the risk-weight schedule.
+/// third attempts both solve it — they run together, the third may finish first, and the
+/// second must be kept —, problems 9 and 4 are solved by none). Fails when the results are
+/// taken in the wrong order, and when the attempts ignore the risk-weight schedule.
 #[test]
 fn concurrent_attempts_equal_sequential_ones() {
     use rand::SeedableRng;
@@ -737,28 +736,10 @@ fn concurrent_attempts_equal_sequential_ones() {
     }
 }
 
-/// The exact geometry with every σ widened by half: a σ head that also carries a model's own
-/// error (σ² ≈ σ*² + e²).
-struct WideSigma(OracleDistance);
-
-impl ssdf_model::DistanceModel for WideSigma {
-    fn link_names(&self) -> &[String] {
-        self.0.link_names()
-    }
-    fn dof(&self) -> usize {
-        self.0.dof()
-    }
-    fn eval_points(
-        &self,
-        q: &[f64],
-        points: &[[f64; 3]],
-        out: &mut ssdf_model::DistanceEval,
-    ) -> Result<(), ssdf_model::ModelError> {
-        self.0.eval_points(q, points, out)?;
-        out.std.iter_mut().for_each(|s| *s *= 1.5);
-        Ok(())
-    }
-}
+oracle_double!(
+    /// The exact geometry with every σ widened by half: a σ head that also carries a model's own
+    /// error (σ² ≈ σ*² + e²).
+    WideSigma, |out| out.std.iter_mut().for_each(|s| *s *= 1.5));
 
 /// `PairSigma::Sensing` replaces the model's σ by the problem's sensing σ in every tail the
 /// planner takes (screening, the steps, the bound): with a model whose μ is exact and whose σ
