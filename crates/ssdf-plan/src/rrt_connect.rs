@@ -356,6 +356,50 @@ mod tests {
     use rand::SeedableRng;
     use ssdf_scene::{generate, GenerateOutcome, GeneratorSettings};
 
+    /// The cancellation hook: never true = `rrt_connect` sample for sample (same path, same
+    /// sample count); true after n samples = no path, status `NoSolution`, exactly n samples
+    /// drawn (the hook is asked before each). Problem 12's candidate world (spheres × 1.4) needs
+    /// thousands of samples (measured: 7,266 with seed 3), so a hook at 50 stops it midway.
+    #[test]
+    fn cancellation_stops_at_the_next_sample_and_changes_nothing_otherwise() {
+        let robot = RobotModel::fetch();
+        let GenerateOutcome::Generated(p, _) = generate(&robot, 12, &GeneratorSettings::default()) else { panic!() };
+        let world = CollisionWorld::new(&p.noise_free, &p.sphere_list(), 0.4);
+        let settings = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
+        let plain =
+            rrt_connect(&robot, &world, &p.start, &p.goal, &settings, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3));
+        let never = rrt_connect_cancellable(
+            &robot,
+            &world,
+            &p.start,
+            &p.goal,
+            &settings,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
+            &|| false,
+        );
+        assert_eq!(plain.status, RrtStatus::Solved);
+        assert_eq!((never.status, never.samples, &never.path), (plain.status, plain.samples, &plain.path));
+        eprintln!("problem 12, seed 3: {} samples", plain.samples);
+        assert!(plain.samples > 50, "the test needs a problem that takes more than 50 samples: {}", plain.samples);
+        let asked = std::cell::Cell::new(0usize);
+        let cancel = || {
+            asked.set(asked.get() + 1);
+            asked.get() > 50
+        };
+        let stopped = rrt_connect_cancellable(
+            &robot,
+            &world,
+            &p.start,
+            &p.goal,
+            &settings,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
+            &cancel,
+        );
+        assert_eq!(stopped.status, RrtStatus::NoSolution);
+        assert!(stopped.path.is_empty());
+        assert_eq!(stopped.samples, 50);
+    }
+
     /// Paths on generated problems: endpoints exact, every segment valid when re-checked
     /// independently at a finer resolution than the planner's, simplification never longer.
     #[test]
