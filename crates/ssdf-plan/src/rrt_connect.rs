@@ -368,15 +368,11 @@ mod tests {
         let settings = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
         let plain =
             rrt_connect(&robot, &world, &p.start, &p.goal, &settings, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3));
-        let never = rrt_connect_cancellable(
-            &robot,
-            &world,
-            &p.start,
-            &p.goal,
-            &settings,
-            &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
-            &|| false,
-        );
+        let run = |cancel: &dyn Fn() -> bool| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            rrt_connect_cancellable(&robot, &world, &p.start, &p.goal, &settings, &mut rng, cancel)
+        };
+        let never = run(&|| false);
         assert_eq!(plain.status, RrtStatus::Solved);
         assert_eq!((never.status, never.samples, &never.path), (plain.status, plain.samples, &plain.path));
         eprintln!("problem 12, seed 3: {} samples", plain.samples);
@@ -386,15 +382,7 @@ mod tests {
             asked.set(asked.get() + 1);
             asked.get() > 50
         };
-        let stopped = rrt_connect_cancellable(
-            &robot,
-            &world,
-            &p.start,
-            &p.goal,
-            &settings,
-            &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
-            &cancel,
-        );
+        let stopped = run(&cancel);
         assert_eq!(stopped.status, RrtStatus::NoSolution);
         assert!(stopped.path.is_empty());
         assert_eq!(stopped.samples, 50);
