@@ -9,6 +9,36 @@ use ssdf_risk::{mc_risk, RiskSettings};
 use ssdf_robot::RobotModel;
 use ssdf_scene::{generate, CollisionWorld, GenerateOutcome, GeneratorSettings};
 
+/// A test double: the exact geometry ([`OracleDistance`]) whose every evaluation is then edited
+/// by `$edit` (`|out| …` on the [`ssdf_model::DistanceEval`]); further trait methods may follow.
+macro_rules! oracle_double {
+    ($(#[$doc:meta])* $name:ident, $edit:expr $(, $($extra:tt)*)?) => {
+        $(#[$doc])*
+        struct $name(OracleDistance);
+
+        impl ssdf_model::DistanceModel for $name {
+            fn link_names(&self) -> &[String] {
+                self.0.link_names()
+            }
+            fn dof(&self) -> usize {
+                self.0.dof()
+            }
+            fn eval_points(
+                &self,
+                q: &[f64],
+                points: &[[f64; 3]],
+                out: &mut ssdf_model::DistanceEval,
+            ) -> Result<(), ssdf_model::ModelError> {
+                self.0.eval_points(q, points, out)?;
+                let edit: fn(&mut ssdf_model::DistanceEval) = $edit;
+                edit(out);
+                Ok(())
+            }
+            $($($extra)*)?
+        }
+    };
+}
+
 /// A generated problem (objects filtered by `keep`), its RRT-Connect candidate (seed 0, no
 /// time limit), the oracle, the tip link and the goal's tip pose.
 struct Setup {
@@ -315,31 +345,12 @@ fn approach_falls_back_to_a_vertical_line() {
     assert!(heights[0] >= 0.5 * a.distance_m - 1e-3, "approach only {} m long", heights[0]);
 }
 
-/// The exact geometry with every distance overstated by `bias_m`: a model that errs the way a
-/// network does where the planner exploits it (optimistic).
-struct Optimistic {
-    exact: OracleDistance,
-    bias_m: f64,
-}
-
-impl ssdf_model::DistanceModel for Optimistic {
-    fn link_names(&self) -> &[String] {
-        self.exact.link_names()
-    }
-    fn dof(&self) -> usize {
-        self.exact.dof()
-    }
-    fn eval_points(
-        &self,
-        q: &[f64],
-        points: &[[f64; 3]],
-        out: &mut ssdf_model::DistanceEval,
-    ) -> Result<(), ssdf_model::ModelError> {
-        self.exact.eval_points(q, points, out)?;
-        out.mean.iter_mut().for_each(|m| *m += self.bias_m);
-        Ok(())
-    }
-}
+oracle_double!(
+    /// The exact geometry with every distance overstated by 3 cm (1.5 σ): a model that errs the
+    /// way a network does where the planner exploits it (optimistic).
+    Optimistic,
+    |out| out.mean.iter_mut().for_each(|m| *m += 0.03)
+);
 
 /// `plan_safe_certified`: planning with a model that overstates every distance by 3 cm
 /// (1.5 σ) yields a bound far below the path's Monte-Carlo risk; the same model certified by
@@ -353,7 +364,7 @@ fn exact_certification_keeps_the_bound_of_an_optimistic_model() {
         direction: ssdf_plan::PlanDirection::Reverse,
         ..Default::default()
     };
-    let biased = Optimistic { exact: OracleDistance::new(robot.clone(), p.sensing.sigma_m()), bias_m: 0.03 };
+    let biased = Optimistic(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
     let alone = plan_safe(&robot, &biased, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
     let mc_alone = mc(&robot, &p, &alone.path, 8000);
     let certified = ssdf_plan::plan_safe_certified(
@@ -463,36 +474,6 @@ fn geometry_normals_equal_the_exact_models_own() {
     assert!((geo.risk_bound - model.risk_bound).abs() <= 1e-9 * geo.risk_bound.max(1e-12));
     assert!(geo.risk_bound > 1e-4, "the problem should carry real risk");
     assert!(boole.risk_bound > 2.0 * geo.risk_bound, "parents should matter here: Boole {}", boole.risk_bound);
-}
-
-/// A test double: the exact geometry ([`OracleDistance`]) whose every evaluation is then edited
-/// by `$edit` (`|out| …` on the [`ssdf_model::DistanceEval`]); further trait methods may follow.
-macro_rules! oracle_double {
-    ($(#[$doc:meta])* $name:ident, $edit:expr $(, $($extra:tt)*)?) => {
-        $(#[$doc])*
-        struct $name(OracleDistance);
-
-        impl ssdf_model::DistanceModel for $name {
-            fn link_names(&self) -> &[String] {
-                self.0.link_names()
-            }
-            fn dof(&self) -> usize {
-                self.0.dof()
-            }
-            fn eval_points(
-                &self,
-                q: &[f64],
-                points: &[[f64; 3]],
-                out: &mut ssdf_model::DistanceEval,
-            ) -> Result<(), ssdf_model::ModelError> {
-                self.0.eval_points(q, points, out)?;
-                let edit: fn(&mut ssdf_model::DistanceEval) = $edit;
-                edit(out);
-                Ok(())
-            }
-            $($($extra)*)?
-        }
-    };
 }
 
 oracle_double!(
