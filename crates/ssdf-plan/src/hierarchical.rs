@@ -1547,6 +1547,9 @@ pub fn plan_safe_candidates(
     let n_attempts = c.max_attempts.max(1);
     // The approach states of each length in the schedule (the goal fixes them), built on
     // first use by whichever attempt needs them first: None inside = could not be built.
+    // (`approach_states` runs no rayon jobs, so a worker never waits inside another's
+    // initialisation on the same thread: a rayon thread that waits may run queued jobs, and a
+    // second `get_or_init` of one slot on one thread would deadlock.)
     let approaches: Vec<OnceLock<Option<ApproachLine>>> =
         (0..ATTEMPT_APPROACH_SCALES.len()).map(|_| OnceLock::new()).collect();
     let approach_time = Mutex::new(0.0f64);
