@@ -127,12 +127,22 @@ fn read_focus(files: &[PathBuf], joint_names: &[&str]) -> Result<Vec<Vec<f64>>> 
 
 /// Parses `LINK=N` for `--near-link`.
 fn parse_link_count(s: &str) -> std::result::Result<(String, usize), String> {
-    let (name, n) = s.split_once('=').ok_or_else(|| format!("expected LINK=N, got '{s}'"))?;
-    let n: usize = n.trim().parse().map_err(|_| format!("'{n}' in '{s}' is not a non-negative whole number"))?;
+    parse_link_value(s, "N", "a non-negative whole number")
+}
+
+/// Parses `LINK=VALUE` (`--near-link`, `ssdf train --link-weight`); `placeholder` and `kind`
+/// name the value in errors.
+pub(crate) fn parse_link_value<T: std::str::FromStr>(
+    s: &str,
+    placeholder: &str,
+    kind: &str,
+) -> std::result::Result<(String, T), String> {
+    let (name, v) = s.split_once('=').ok_or_else(|| format!("expected LINK={placeholder}, got '{s}'"))?;
+    let v: T = v.trim().parse().map_err(|_| format!("'{v}' in '{s}' is not {kind}"))?;
     if name.trim().is_empty() {
         return Err(format!("no link name in '{s}'"));
     }
-    Ok((name.trim().to_string(), n))
+    Ok((name.trim().to_string(), v))
 }
 
 /// Runs `ssdf dataset`.

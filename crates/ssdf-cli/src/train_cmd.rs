@@ -11,6 +11,7 @@ use ssdf_model::{Dataset, LrSchedule, TrainSettings, Trainer};
 ///
 /// Example: ssdf train --data data/fetch --out models/fetch --epochs 500
 ///          ssdf train --data data/fetch --out models/fetch --resume --epochs 600
+///          ssdf train --data data/focus --out models/ft --init-from models/fetch --link-weight gripper_link=4
 #[derive(Args)]
 pub struct TrainArgs {
     /// Dataset folder written by `ssdf dataset` (or a .ssdfd file).
@@ -44,6 +45,16 @@ pub struct TrainArgs {
     /// the optimiser starts fresh).
     #[arg(long, value_name = "DIR", conflicts_with = "resume")]
     init_from: Option<PathBuf>,
+    /// Loss weight of one link instead of 1, as LINK=W (repeatable), e.g. --link-weight
+    /// gripper_link=4: moves the network's capacity towards that link (the paper weights every
+    /// link alike); recorded in config.json. LINK must be one of the dataset's links.
+    #[arg(long, value_name = "LINK=W", value_parser = parse_link_weight, conflicts_with = "resume")]
+    link_weight: Vec<(String, f32)>,
+}
+
+/// Parses `LINK=W` for `--link-weight`.
+fn parse_link_weight(s: &str) -> std::result::Result<(String, f32), String> {
+    crate::dataset_cmd::parse_link_value(s, "W", "a number")
 }
 
 /// Resolves a dataset argument (folder or file).
@@ -76,9 +87,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
             final_learning_rate: a.final_lr,
             batch_size: a.batch,
             seed: a.seed,
+            link_loss_weights: a.link_weight.iter().cloned().collect(),
             ..Default::default()
         };
-        let mut t = Trainer::new(&ds, &path, settings)?;
+        let mut t = Trainer::new(&ds, &path, settings).context("ssdf train")?;
         if let Some(init) = &a.init_from {
             let m = ssdf_model::NeuralSdf::load(init).with_context(|| format!("--init-from {}", init.display()))?;
             if m.config.joint_names != ds.header.joint_names || m.config.link_names != ds.header.link_names {

@@ -7,7 +7,10 @@
 //! * NLL (averaged over the |NS| samples, exact): log σ + ((m − μ)² + v) / (2σ²) + ½ log 2π
 //! * KL(N(μ, σ²) ‖ N(μ_p, σ_p²)) = log(σ_p/σ) + (σ² + (μ − μ_p)²) / (2σ_p²) − ½
 //!
-//! loss = mean over rows of Σ_k [NLL + w·KL]. The paper gives only the form of the prior; we use
+//! loss = mean over rows of Σ_k λ_k [NLL + w·KL], with a weight λ_k per link, 1 unless
+//! [`TrainSettings::link_loss_weights`] gives another (the paper weights every link alike; a
+//! weight > 1 moves the shared trunk's capacity towards a link, e.g. the hand, which decides
+//! a grasp's risk bound: `docs/RESULTS.md` point 4(o)). The paper gives only the form of the prior; we use
 //! μ_p = 0 m, σ_p = 1 m (a broad prior over link distances in a ~2 m workspace) and w = 1/|NS|,
 //! i.e. one KL term per |NS| noisy samples (the paper's "fixed number of samples"). With these
 //! values the prior shifts the optimal μ by < 1e-5 m and σ by ≈ 1 % (w/2 relative).
@@ -54,6 +57,9 @@ pub struct TrainSettings {
     pub kl_weight: Option<f32>,
     /// Initial σ of the std head (m).
     pub initial_std_m: f32,
+    /// Loss weight λ_k of named links (the others: 1); every name must be one of the dataset's
+    /// links. Empty = the paper's loss.
+    pub link_loss_weights: std::collections::BTreeMap<String, f32>,
 }
 
 impl Default for TrainSettings {
@@ -70,6 +76,7 @@ impl Default for TrainSettings {
             prior_std_m: 1.0,
             kl_weight: None,
             initial_std_m: 0.05,
+            link_loss_weights: Default::default(),
         }
     }
 }
@@ -98,6 +105,11 @@ impl TrainSettings {
         }
         if !(self.initial_std_m.is_finite() && self.initial_std_m > 0.0) {
             return bad("initial_std_m", format!("must be positive, got {}", self.initial_std_m));
+        }
+        for (link, &w) in &self.link_loss_weights {
+            if !(w.is_finite() && w > 0.0) {
+                return bad("link_loss_weights", format!("the weight of link '{link}' must be positive, got {w}"));
+            }
         }
         if let Some(w) = self.kl_weight {
             if !(w.is_finite() && w >= 0.0) {
@@ -223,6 +235,8 @@ pub struct Trainer {
     adam: Adam,
     settings: TrainSettings,
     kl_weight: f32,
+    /// λ_k of every link, in the dataset's link order.
+    link_weights: Vec<f32>,
     train_rows: Vec<u32>,
     val_rows: Vec<u32>,
     /// Per-epoch figures so far.
@@ -230,13 +244,15 @@ pub struct Trainer {
     config: ModelConfig,
 }
 
-/// Gradients and loss of the negative ELBO for one batch (see the module docs).
+/// Gradients and loss of the negative ELBO for one batch (see the module docs); element i
+/// belongs to link i mod K, K = `link_weights.len()`.
 #[allow(clippy::too_many_arguments)]
 fn elbo_terms(
     mean: &[f32],
     std: &[f32],
     m: &[f32],
     v: &[f32],
+    link_weights: &[f32],
     w: f32,
     mu_p: f32,
     sd_p: f32,
@@ -254,9 +270,10 @@ fn elbo_terms(
         let sp2 = sd_p * sd_p;
         let nll = s.ln() as f64 + (sq / (2.0 * s2)) as f64 + half_ln_2pi;
         let kl = (sd_p / s).ln() + (s2 + (mu - mu_p).powi(2)) / (2.0 * sp2) - 0.5;
-        loss += nll + (w * kl) as f64;
-        d_mean[i] = scale * (-e / s2 + w * (mu - mu_p) / sp2);
-        d_std[i] = scale * (1.0 / s - sq / (s2 * s) + w * (-1.0 / s + s / sp2));
+        let lw = link_weights[i % link_weights.len()];
+        loss += lw as f64 * (nll + (w * kl) as f64);
+        d_mean[i] = lw * scale * (-e / s2 + w * (mu - mu_p) / sp2);
+        d_std[i] = lw * scale * (1.0 / s - sq / (s2 * s) + w * (-1.0 / s + s / sp2));
     }
     loss
 }
@@ -325,7 +342,7 @@ impl Trainer {
             optimizer_steps: 0,
             last_epoch: None,
         };
-        Ok(Self::assemble(ds, net, adam, settings, Vec::new(), config))
+        Self::assemble(ds, net, adam, settings, Vec::new(), config)
     }
 
     fn assemble(
@@ -335,7 +352,21 @@ impl Trainer {
         settings: TrainSettings,
         history: Vec<EpochReport>,
         config: ModelConfig,
-    ) -> Self {
+    ) -> Result<Self, ModelError> {
+        settings.validate()?;
+        let mut link_weights = vec![1.0f32; ds.n_links()];
+        for (link, &w) in &settings.link_loss_weights {
+            let Some(k) = ds.header.link_names.iter().position(|n| n == link) else {
+                return Err(ModelError::Settings {
+                    field: "link_loss_weights",
+                    message: format!(
+                        "unknown link '{link}': the dataset's links are {}",
+                        ds.header.link_names.join(", ")
+                    ),
+                });
+            };
+            link_weights[k] = w;
+        }
         let n_cfg = ds.header.rows_per_config.len();
         let n_val_cfg = ((n_cfg as f64) * settings.validation_fraction).ceil() as usize;
         let n_val_cfg =
@@ -344,7 +375,7 @@ impl Trainer {
         let train_rows = (0..first_val_row as u32).collect();
         let val_rows = (first_val_row as u32..ds.header.n_rows as u32).collect();
         let kl_weight = settings.kl_weight.unwrap_or(1.0 / ds.header.settings.n_noisy as f32);
-        Self { net, adam, settings, kl_weight, train_rows, val_rows, history, config }
+        Ok(Self { net, adam, settings, kl_weight, link_weights, train_rows, val_rows, history, config })
     }
 
     /// Resumes a run from a model directory written by [`Trainer::save`]; the dataset must be
@@ -393,7 +424,7 @@ impl Trainer {
         }
         let mut config = config;
         config.training = settings.clone();
-        Ok(Self::assemble(ds, net, adam, settings, history, config))
+        Self::assemble(ds, net, adam, settings, history, config)
     }
 
     /// Replaces the freshly initialised weights (before the first epoch) with given ones, for
@@ -459,7 +490,19 @@ impl Trainer {
         dm.resize(m.len(), 0.0);
         dsd.resize(m.len(), 0.0);
         let s = &self.settings;
-        elbo_terms(&cache.mean, &cache.std, m, v, self.kl_weight, s.prior_mean_m, s.prior_std_m, dm, dsd, scale)
+        elbo_terms(
+            &cache.mean,
+            &cache.std,
+            m,
+            v,
+            &self.link_weights,
+            self.kl_weight,
+            s.prior_mean_m,
+            s.prior_std_m,
+            dm,
+            dsd,
+            scale,
+        )
     }
 
     /// Loss and error figures on the validation rows.
@@ -621,15 +664,81 @@ mod tests {
         for (mu, s) in [(0.1f32, 0.02f32), (0.2, 0.05), (-0.05, 0.01)] {
             let f = |mu: f32, s: f32| {
                 let (mut a, mut b) = ([0.0], [0.0]);
-                elbo_terms(&[mu], &[s], &m, &v, 0.02, 0.0, 1.0, &mut a, &mut b, 1.0)
+                elbo_terms(&[mu], &[s], &m, &v, &[1.0], 0.02, 0.0, 1.0, &mut a, &mut b, 1.0)
             };
             let (mut dm, mut ds) = ([0.0], [0.0]);
-            elbo_terms(&[mu], &[s], &m, &v, 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
+            elbo_terms(&[mu], &[s], &m, &v, &[1.0], 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
             let h = 1e-4;
             let fd_m = (f(mu + h, s) - f(mu - h, s)) / (2.0 * h as f64);
             let fd_s = (f(mu, s + h) - f(mu, s - h)) / (2.0 * h as f64);
             assert!((fd_m - dm[0] as f64).abs() < 1e-2 * (1.0 + fd_m.abs()), "{fd_m} {}", dm[0]);
             assert!((fd_s - ds[0] as f64).abs() < 1e-2 * (1.0 + fd_s.abs()), "{fd_s} {}", ds[0]);
+        }
+    }
+
+    /// Per-link loss weights: the weighted loss of two links against the paper's formula
+    /// written out here (NLL + w·KL per element, element i belonging to link i mod K), and its
+    /// gradients against central finite differences of that weighted loss.
+    #[test]
+    fn link_weights_scale_their_links_terms() {
+        let (mean, std, m, v) = (
+            [0.10f32, 0.20, 0.05, -0.02],
+            [0.02f32, 0.03, 0.025, 0.02],
+            [0.12f32, 0.18, 0.06, 0.0],
+            [4e-4f32, 3e-4, 5e-4, 4e-4],
+        );
+        let (lw, w) = ([3.0f32, 0.5], 0.02f32);
+        let formula = |mu: f32, s: f32, m: f32, v: f32| {
+            let nll = (s as f64).ln()
+                + (((m - mu) as f64).powi(2) + v as f64) / (2.0 * (s as f64).powi(2))
+                + 0.5 * (2.0 * std::f64::consts::PI).ln();
+            let kl = (1.0 / s as f64).ln() + ((s as f64).powi(2) + (mu as f64).powi(2)) / 2.0 - 0.5;
+            nll + w as f64 * kl
+        };
+        let expected: f64 = (0..4).map(|i| lw[i % 2] as f64 * formula(mean[i], std[i], m[i], v[i])).sum();
+        let (mut dm, mut ds) = ([0.0f32; 4], [0.0f32; 4]);
+        let got = elbo_terms(&mean, &std, &m, &v, &lw, w, 0.0, 1.0, &mut dm, &mut ds, 1.0);
+        assert!((got - expected).abs() < 1e-4 * expected.abs(), "{got} vs {expected}");
+        let h = 1e-4f32;
+        for i in 0..4 {
+            let f = |mu: f32, s: f32| {
+                let (mut a, mut b) = ([0.0f32; 4], [0.0f32; 4]);
+                let (mut mean, mut std) = (mean, std);
+                (mean[i], std[i]) = (mu, s);
+                elbo_terms(&mean, &std, &m, &v, &lw, w, 0.0, 1.0, &mut a, &mut b, 1.0)
+            };
+            let fd_m = (f(mean[i] + h, std[i]) - f(mean[i] - h, std[i])) / (2.0 * h as f64);
+            let fd_s = (f(mean[i], std[i] + h) - f(mean[i], std[i] - h)) / (2.0 * h as f64);
+            assert!((fd_m - dm[i] as f64).abs() < 1e-2 * (1.0 + fd_m.abs()), "μ {i}: {fd_m} {}", dm[i]);
+            assert!((fd_s - ds[i] as f64).abs() < 1e-2 * (1.0 + fd_s.abs()), "σ {i}: {fd_s} {}", ds[i]);
+        }
+    }
+
+    /// `link_loss_weights` names are checked against the dataset's links, and values must be
+    /// positive; a known link gets its weight, the others 1.
+    #[test]
+    fn link_weights_are_checked_and_placed() {
+        let robot = ssdf_robot::RobotModel::fetch();
+        let s = DatasetSettings {
+            n_configs: 4,
+            n_random: 10,
+            n_near_per_link: 1,
+            n_inside_per_link: 1,
+            ..Default::default()
+        };
+        let ds = Dataset::generate(&robot, &s, &|_| {}).unwrap();
+        let with = |pairs: &[(&str, f32)]| TrainSettings {
+            link_loss_weights: pairs.iter().map(|(n, w)| (n.to_string(), *w)).collect(),
+            ..Default::default()
+        };
+        let e = Trainer::new(&ds, Path::new("d.ssdfd"), with(&[("nope_link", 2.0)])).err().unwrap().to_string();
+        assert!(e.contains("nope_link") && e.contains("gripper_link"), "{e}");
+        let e = Trainer::new(&ds, Path::new("d.ssdfd"), with(&[("gripper_link", 0.0)])).err().unwrap().to_string();
+        assert!(e.contains("gripper_link") && e.contains("positive"), "{e}");
+        let t = Trainer::new(&ds, Path::new("d.ssdfd"), with(&[("gripper_link", 4.0)])).unwrap();
+        let k = ds.header.link_names.iter().position(|n| n == "gripper_link").unwrap();
+        for (i, &w) in t.link_weights.iter().enumerate() {
+            assert_eq!(w, if i == k { 4.0 } else { 1.0 });
         }
     }
 
@@ -656,7 +765,7 @@ mod tests {
         let (mut mu, mut s) = (0.0f32, 0.1f32);
         for _ in 0..200_000 {
             let (mut dm, mut ds) = ([0.0], [0.0]);
-            elbo_terms(&[mu], &[s], &[m], &[v], 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
+            elbo_terms(&[mu], &[s], &[m], &[v], &[1.0], 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
             mu -= 1e-5 * dm[0];
             s = (s - 1e-6 * ds[0]).max(1e-3);
         }
