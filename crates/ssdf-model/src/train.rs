@@ -714,19 +714,25 @@ mod tests {
         }
     }
 
+    /// A small dataset of the built-in Fetch: `configs` configurations, `random` uniform points
+    /// each, `per_link` near and inside points per link.
+    fn tiny_dataset(configs: usize, random: usize, per_link: usize) -> Dataset {
+        let robot = ssdf_robot::RobotModel::fetch();
+        let s = DatasetSettings {
+            n_configs: configs,
+            n_random: random,
+            n_near_per_link: per_link,
+            n_inside_per_link: per_link,
+            ..Default::default()
+        };
+        Dataset::generate(&robot, &s, &|_| {}).unwrap()
+    }
+
     /// `link_loss_weights` names are checked against the dataset's links, and values must be
     /// positive; a known link gets its weight, the others 1.
     #[test]
     fn link_weights_are_checked_and_placed() {
-        let robot = ssdf_robot::RobotModel::fetch();
-        let s = DatasetSettings {
-            n_configs: 4,
-            n_random: 10,
-            n_near_per_link: 1,
-            n_inside_per_link: 1,
-            ..Default::default()
-        };
-        let ds = Dataset::generate(&robot, &s, &|_| {}).unwrap();
+        let ds = tiny_dataset(4, 10, 1);
         let with = |pairs: &[(&str, f32)]| TrainSettings {
             link_loss_weights: pairs.iter().map(|(n, w)| (n.to_string(), *w)).collect(),
             ..Default::default()
@@ -777,15 +783,7 @@ mod tests {
     /// over the whole batch, the plain definition of the batch gradient.
     #[test]
     fn micro_batch_gradients_equal_one_pass() {
-        let robot = ssdf_robot::RobotModel::fetch();
-        let s = DatasetSettings {
-            n_configs: 10,
-            n_random: 60,
-            n_near_per_link: 3,
-            n_inside_per_link: 3,
-            ..Default::default()
-        };
-        let ds = Dataset::generate(&robot, &s, &|_| {}).unwrap();
+        let ds = tiny_dataset(10, 60, 3);
         let t = Trainer::new(&ds, Path::new("d.ssdfd"), TrainSettings::default()).unwrap();
         let batch: Vec<u32> = t.train_rows.iter().copied().take(700).collect();
         assert_eq!(batch.len(), 700);
