@@ -12,6 +12,7 @@ use ssdf_model::{Dataset, LrSchedule, TrainSettings, Trainer};
 /// Example: ssdf train --data data/fetch --out models/fetch --epochs 500
 ///          ssdf train --data data/fetch --out models/fetch --resume --epochs 600
 ///          ssdf train --data data/focus --out models/ft --init-from models/fetch --link-weight gripper_link=4
+///          ssdf train --data data/focus --out models/ft --init-from models/fetch --far-weight 0.1 --far-distance 0.2
 #[derive(Args)]
 pub struct TrainArgs {
     /// Dataset folder written by `ssdf dataset` (or a .ssdfd file).
@@ -50,6 +51,14 @@ pub struct TrainArgs {
     /// link alike); recorded in config.json. LINK must be one of the dataset's links.
     #[arg(long, value_name = "LINK=W", value_parser = parse_link_weight, conflicts_with = "resume")]
     link_weight: Vec<(String, f32)>,
+    /// Loss weight of the (point, link) terms farther than --far-distance from their link
+    /// (inside or outside), instead of 1: below 1 moves the network's capacity to where the
+    /// planner's risk tails are decided; recorded in config.json.
+    #[arg(long, value_name = "W", conflicts_with = "resume")]
+    far_weight: Option<f32>,
+    /// The distance (m) beyond which --far-weight applies.
+    #[arg(long, value_name = "M", default_value_t = 0.2, requires = "far_weight")]
+    far_distance: f32,
 }
 
 /// Parses `LINK=W` for `--link-weight`.
@@ -88,6 +97,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             batch_size: a.batch,
             seed: a.seed,
             link_loss_weights: a.link_weight.iter().cloned().collect(),
+            far_loss: a.far_weight.map(|weight| ssdf_model::train::FarLoss { distance_m: a.far_distance, weight }),
             ..Default::default()
         };
         let mut t = Trainer::new(&ds, &path, settings).context("ssdf train")?;

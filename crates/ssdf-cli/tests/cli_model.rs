@@ -30,6 +30,17 @@ fn dataset_train_query_eval_pipeline() {
     let log2: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(m2.join("train_log.json")).unwrap()).unwrap();
     assert!(log2[0]["val_loss"].as_f64().unwrap() < log1[0]["val_loss"].as_f64().unwrap());
+    // The far-field loss weight is recorded in config.json; a non-positive one is refused
+    // before anything is written.
+    let m3 = dir.join("model3");
+    let m3s = m3.to_str().unwrap();
+    fails_with(&ssdf(&["train", "--data", ds, "--out", m3s, "--epochs", "1", "--far-weight", "0"]), "far weight");
+    assert!(!m3.join("model.safetensors").exists());
+    let args = ["train", "--data", ds, "--out", m3s, "--epochs", "1", "--far-weight", "0.5", "--far-distance", "0.1"];
+    ok(&ssdf(&args));
+    let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(m3.join("config.json")).unwrap()).unwrap();
+    assert_eq!(c["training"]["far_loss"]["distance_m"].as_f64().unwrap() as f32, 0.1);
+    assert_eq!(c["training"]["far_loss"]["weight"].as_f64().unwrap() as f32, 0.5);
 
     let pts = dir.join("pts.json");
     std::fs::write(&pts, "[[0.6, 0.0, 0.8], [0.1, 0.2, 1.0]]").unwrap();

@@ -10,7 +10,10 @@
 //! loss = mean over rows of Σ_k λ_k [NLL + w·KL], with a weight λ_k per link, 1 unless
 //! [`TrainSettings::link_loss_weights`] gives another (the paper weights every link alike; a
 //! weight > 1 moves the shared trunk's capacity towards a link, e.g. the hand, which decides
-//! a grasp's risk bound: `docs/RESULTS.md` point 4(o)). The paper gives only the form of the prior; we use
+//! a grasp's risk bound: `docs/RESULTS.md` point 4(o)), times φ for the terms whose true
+//! distance |d| exceeds a threshold, 1 unless [`TrainSettings::far_loss`] gives another (a
+//! φ < 1 moves capacity from the far field, which the planner's tails never see, to the
+//! surroundings of the links). The paper gives only the form of the prior; we use
 //! μ_p = 0 m, σ_p = 1 m (a broad prior over link distances in a ~2 m workspace) and w = 1/|NS|,
 //! i.e. one KL term per |NS| noisy samples (the paper's "fixed number of samples"). With these
 //! values the prior shifts the optimal μ by < 1e-5 m and σ by ≈ 1 % (w/2 relative).
@@ -60,6 +63,43 @@ pub struct TrainSettings {
     /// Loss weight λ_k of named links (the others: 1); every name must be one of the dataset's
     /// links. Empty = the paper's loss.
     pub link_loss_weights: std::collections::BTreeMap<String, f32>,
+    /// Loss weight of the (row, link) terms whose true distance is far from the link; `None`
+    /// = 1 everywhere, the paper's loss.
+    pub far_loss: Option<FarLoss>,
+}
+
+/// A loss weight for the far field ([`TrainSettings::far_loss`]): every (row, link) term whose
+/// true distance |d| is above `distance_m` counts `weight` times. The planner's risk depends
+/// only on the pairs within a few σ of contact (a 3–4 cm sphere plus 5 σ = 10 cm of a 2 cm
+/// sensor), while most (row, link) terms of a dataset lie far from their link (a point near
+/// the gripper is far from the torso): with `weight` < 1 the trunk spends less of its capacity
+/// on fitting distances that never matter to a bound.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FarLoss {
+    /// Terms with |d| above this (m) are far.
+    pub distance_m: f32,
+    /// Their weight (> 0; 1 = the paper's loss).
+    pub weight: f32,
+}
+
+/// Per (row, link) term loss weights: λ_k of every link (dataset link order) and the far-field
+/// weight.
+#[derive(Clone, Debug, PartialEq)]
+struct TermWeights {
+    link: Vec<f32>,
+    far: Option<FarLoss>,
+}
+
+impl TermWeights {
+    /// The weight of element i (link i mod K) whose true distance is `d`.
+    #[inline]
+    fn of(&self, i: usize, d: f32) -> f32 {
+        let lw = self.link[i % self.link.len()];
+        match self.far {
+            Some(f) if d.abs() > f.distance_m => lw * f.weight,
+            _ => lw,
+        }
+    }
 }
 
 impl Default for TrainSettings {
@@ -77,6 +117,7 @@ impl Default for TrainSettings {
             kl_weight: None,
             initial_std_m: 0.05,
             link_loss_weights: Default::default(),
+            far_loss: None,
         }
     }
 }
@@ -109,6 +150,14 @@ impl TrainSettings {
         for (link, &w) in &self.link_loss_weights {
             if !(w.is_finite() && w > 0.0) {
                 return bad("link_loss_weights", format!("the weight of link '{link}' must be positive, got {w}"));
+            }
+        }
+        if let Some(f) = self.far_loss {
+            if !(f.distance_m.is_finite() && f.distance_m > 0.0) {
+                return bad("far_loss", format!("the far distance must be positive (m), got {}", f.distance_m));
+            }
+            if !(f.weight.is_finite() && f.weight > 0.0) {
+                return bad("far_loss", format!("the far weight must be positive, got {}", f.weight));
             }
         }
         if let Some(w) = self.kl_weight {
@@ -235,8 +284,8 @@ pub struct Trainer {
     adam: Adam,
     settings: TrainSettings,
     kl_weight: f32,
-    /// λ_k of every link, in the dataset's link order.
-    link_weights: Vec<f32>,
+    /// λ_k of every link (dataset link order) and the far-field weight.
+    weights: TermWeights,
     train_rows: Vec<u32>,
     val_rows: Vec<u32>,
     /// Per-epoch figures so far.
@@ -245,14 +294,15 @@ pub struct Trainer {
 }
 
 /// Gradients and loss of the negative ELBO for one batch (see the module docs); element i
-/// belongs to link i mod K, K = `link_weights.len()`.
+/// belongs to link i mod K, K = `weights.link.len()`, and has the true distance `d[i]`.
 #[allow(clippy::too_many_arguments)]
 fn elbo_terms(
     mean: &[f32],
     std: &[f32],
     m: &[f32],
     v: &[f32],
-    link_weights: &[f32],
+    d: &[f32],
+    weights: &TermWeights,
     w: f32,
     mu_p: f32,
     sd_p: f32,
@@ -270,7 +320,7 @@ fn elbo_terms(
         let sp2 = sd_p * sd_p;
         let nll = s.ln() as f64 + (sq / (2.0 * s2)) as f64 + half_ln_2pi;
         let kl = (sd_p / s).ln() + (s2 + (mu - mu_p).powi(2)) / (2.0 * sp2) - 0.5;
-        let lw = link_weights[i % link_weights.len()];
+        let lw = weights.of(i, d[i]);
         loss += lw as f64 * (nll + (w * kl) as f64);
         d_mean[i] = lw * scale * (-e / s2 + w * (mu - mu_p) / sp2);
         d_std[i] = lw * scale * (1.0 / s - sq / (s2 * s) + w * (-1.0 / s + s / sp2));
@@ -375,7 +425,8 @@ impl Trainer {
         let train_rows = (0..first_val_row as u32).collect();
         let val_rows = (first_val_row as u32..ds.header.n_rows as u32).collect();
         let kl_weight = settings.kl_weight.unwrap_or(1.0 / ds.header.settings.n_noisy as f32);
-        Ok(Self { net, adam, settings, kl_weight, link_weights, train_rows, val_rows, history, config })
+        let weights = TermWeights { link: link_weights, far: settings.far_loss };
+        Ok(Self { net, adam, settings, kl_weight, weights, train_rows, val_rows, history, config })
     }
 
     /// Resumes a run from a model directory written by [`Trainer::save`]; the dataset must be
@@ -478,11 +529,13 @@ impl Trainer {
 
     /// Negative ELBO of the batch in `cache` (sum over rows); its gradients, scaled by `scale`,
     /// go into the reusable buffers `dm` and `dsd`.
+    #[allow(clippy::too_many_arguments)]
     fn batch_loss(
         &self,
         cache: &Cache,
         m: &[f32],
         v: &[f32],
+        d: &[f32],
         dm: &mut Vec<f32>,
         dsd: &mut Vec<f32>,
         scale: f32,
@@ -495,7 +548,8 @@ impl Trainer {
             &cache.std,
             m,
             v,
-            &self.link_weights,
+            d,
+            &self.weights,
             self.kl_weight,
             s.prior_mean_m,
             s.prior_std_m,
@@ -516,7 +570,7 @@ impl Trainer {
         for chunk in self.val_rows.chunks(4096) {
             self.fill_batch(ds, chunk, &mut input, &mut m, &mut v, &mut d);
             self.net.forward(&input, chunk.len(), &mut cache, threads);
-            loss += self.batch_loss(&cache, &m, &v, &mut dm, &mut dsd, 0.0);
+            loss += self.batch_loss(&cache, &m, &v, &d, &mut dm, &mut dsd, 0.0);
             for ((mu, sd), di) in cache.mean.iter().zip(&cache.std).zip(&d) {
                 mae_mu += (mu - di).abs() as f64;
                 mae_sd += (sd - sigma).abs() as f64;
@@ -542,7 +596,7 @@ impl Trainer {
             .map(|(w, rows)| {
                 self.fill_batch(ds, rows, &mut w.input, &mut w.m, &mut w.v, &mut w.d);
                 self.net.forward(&w.input, rows.len(), &mut w.cache, inner_threads);
-                let l = self.batch_loss(&w.cache, &w.m, &w.v, &mut w.dm, &mut w.dsd, scale);
+                let l = self.batch_loss(&w.cache, &w.m, &w.v, &w.d, &mut w.dm, &mut w.dsd, scale);
                 for (gw, gb) in w.grads.layers.iter_mut() {
                     gw.fill(0.0);
                     gb.fill(0.0);
@@ -657,6 +711,11 @@ pub fn read_config(dir: &Path) -> Result<ModelConfig, ModelError> {
 mod tests {
     use super::*;
 
+    /// The paper's weights: 1 for every term.
+    fn plain() -> TermWeights {
+        TermWeights { link: vec![1.0], far: None }
+    }
+
     /// The analytic gradients of the loss against central finite differences in μ and σ.
     #[test]
     fn elbo_gradients_match_finite_differences() {
@@ -664,10 +723,10 @@ mod tests {
         for (mu, s) in [(0.1f32, 0.02f32), (0.2, 0.05), (-0.05, 0.01)] {
             let f = |mu: f32, s: f32| {
                 let (mut a, mut b) = ([0.0], [0.0]);
-                elbo_terms(&[mu], &[s], &m, &v, &[1.0], 0.02, 0.0, 1.0, &mut a, &mut b, 1.0)
+                elbo_terms(&[mu], &[s], &m, &v, &[0.1], &plain(), 0.02, 0.0, 1.0, &mut a, &mut b, 1.0)
             };
             let (mut dm, mut ds) = ([0.0], [0.0]);
-            elbo_terms(&[mu], &[s], &m, &v, &[1.0], 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
+            elbo_terms(&[mu], &[s], &m, &v, &[0.1], &plain(), 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
             let h = 1e-4;
             let fd_m = (f(mu + h, s) - f(mu - h, s)) / (2.0 * h as f64);
             let fd_s = (f(mu, s + h) - f(mu, s - h)) / (2.0 * h as f64);
@@ -688,6 +747,8 @@ mod tests {
             [4e-4f32, 3e-4, 5e-4, 4e-4],
         );
         let (lw, w) = ([3.0f32, 0.5], 0.02f32);
+        let d = [0.11f32, 0.19, 0.05, 0.0];
+        let tw = TermWeights { link: lw.to_vec(), far: None };
         let formula = |mu: f32, s: f32, m: f32, v: f32| {
             let nll = (s as f64).ln()
                 + (((m - mu) as f64).powi(2) + v as f64) / (2.0 * (s as f64).powi(2))
@@ -697,7 +758,7 @@ mod tests {
         };
         let expected: f64 = (0..4).map(|i| lw[i % 2] as f64 * formula(mean[i], std[i], m[i], v[i])).sum();
         let (mut dm, mut ds) = ([0.0f32; 4], [0.0f32; 4]);
-        let got = elbo_terms(&mean, &std, &m, &v, &lw, w, 0.0, 1.0, &mut dm, &mut ds, 1.0);
+        let got = elbo_terms(&mean, &std, &m, &v, &d, &tw, w, 0.0, 1.0, &mut dm, &mut ds, 1.0);
         assert!((got - expected).abs() < 1e-4 * expected.abs(), "{got} vs {expected}");
         let h = 1e-4f32;
         for i in 0..4 {
@@ -705,13 +766,57 @@ mod tests {
                 let (mut a, mut b) = ([0.0f32; 4], [0.0f32; 4]);
                 let (mut mean, mut std) = (mean, std);
                 (mean[i], std[i]) = (mu, s);
-                elbo_terms(&mean, &std, &m, &v, &lw, w, 0.0, 1.0, &mut a, &mut b, 1.0)
+                elbo_terms(&mean, &std, &m, &v, &d, &tw, w, 0.0, 1.0, &mut a, &mut b, 1.0)
             };
             let fd_m = (f(mean[i] + h, std[i]) - f(mean[i] - h, std[i])) / (2.0 * h as f64);
             let fd_s = (f(mean[i], std[i] + h) - f(mean[i], std[i] - h)) / (2.0 * h as f64);
             assert!((fd_m - dm[i] as f64).abs() < 1e-2 * (1.0 + fd_m.abs()), "μ {i}: {fd_m} {}", dm[i]);
             assert!((fd_s - ds[i] as f64).abs() < 1e-2 * (1.0 + fd_s.abs()), "σ {i}: {fd_s} {}", ds[i]);
         }
+    }
+
+    /// The far-field weight: a term whose true |d| is above the threshold counts `weight`
+    /// times, on either side of the surface, and the link weights multiply it; checked against
+    /// the unweighted loss of each element alone (the sum of the parts, weighted by hand) and
+    /// its gradients against the unweighted element's gradients times the same weight.
+    #[test]
+    fn far_weight_scales_far_terms_only() {
+        let (mean, std, m, v) =
+            ([0.30f32, 0.05, -0.25, 0.19], [0.02f32; 4], [0.31f32, 0.06, -0.24, 0.21], [4e-4f32; 4]);
+        let d = [0.31f32, 0.06, -0.24, 0.2];
+        let tw = TermWeights { link: vec![2.0, 1.0], far: Some(FarLoss { distance_m: 0.2, weight: 0.1 }) };
+        // Element 0: link 0, far → 2 × 0.1; 1: link 1, near → 1; 2: link 0, far inside → 0.2;
+        // 3: link 1, |d| = 0.2 is not above the threshold → 1.
+        let expected_w = [0.2f64, 1.0, 0.2, 1.0];
+        let (mut dm, mut ds) = ([0.0f32; 4], [0.0f32; 4]);
+        let got = elbo_terms(&mean, &std, &m, &v, &d, &tw, 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
+        let mut want = 0.0;
+        for i in 0..4 {
+            let (mut a, mut b) = ([0.0f32], [0.0f32]);
+            let alone = elbo_terms(
+                &[mean[i]],
+                &[std[i]],
+                &[m[i]],
+                &[v[i]],
+                &[d[i]],
+                &plain(),
+                0.02,
+                0.0,
+                1.0,
+                &mut a,
+                &mut b,
+                1.0,
+            );
+            want += expected_w[i] * alone;
+            assert!((dm[i] as f64 - expected_w[i] * a[0] as f64).abs() < 1e-4 * (1.0 + (a[0] as f64).abs()), "μ {i}");
+            assert!((ds[i] as f64 - expected_w[i] * b[0] as f64).abs() < 1e-4 * (1.0 + (b[0] as f64).abs()), "σ {i}");
+        }
+        assert!((got - want).abs() < 1e-5 * want.abs().max(1.0), "{got} vs {want}");
+        let bad = |f: FarLoss| {
+            TrainSettings { far_loss: Some(f), ..Default::default() }.validate().err().unwrap().to_string()
+        };
+        assert!(bad(FarLoss { distance_m: 0.0, weight: 0.5 }).contains("far distance"));
+        assert!(bad(FarLoss { distance_m: 0.2, weight: f32::NAN }).contains("far weight"));
     }
 
     /// A small dataset of the built-in Fetch: `configs` configurations, `random` uniform points
@@ -743,7 +848,7 @@ mod tests {
         assert!(e.contains("gripper_link") && e.contains("positive"), "{e}");
         let t = Trainer::new(&ds, Path::new("d.ssdfd"), with(&[("gripper_link", 4.0)])).unwrap();
         let k = ds.header.link_names.iter().position(|n| n == "gripper_link").unwrap();
-        for (i, &w) in t.link_weights.iter().enumerate() {
+        for (i, &w) in t.weights.link.iter().enumerate() {
             assert_eq!(w, if i == k { 4.0 } else { 1.0 });
         }
     }
@@ -771,7 +876,7 @@ mod tests {
         let (mut mu, mut s) = (0.0f32, 0.1f32);
         for _ in 0..200_000 {
             let (mut dm, mut ds) = ([0.0], [0.0]);
-            elbo_terms(&[mu], &[s], &[m], &[v], &[1.0], 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
+            elbo_terms(&[mu], &[s], &[m], &[v], &[0.3], &plain(), 0.02, 0.0, 1.0, &mut dm, &mut ds, 1.0);
             mu -= 1e-5 * dm[0];
             s = (s - 1e-6 * ds[0]).max(1e-3);
         }
@@ -793,7 +898,7 @@ mod tests {
         t.fill_batch(&ds, &batch, &mut input, &mut m, &mut v, &mut d);
         t.net.forward(&input, batch.len(), &mut cache, 1);
         let (mut dm, mut dsd) = (Vec::new(), Vec::new());
-        let want_loss = t.batch_loss(&cache, &m, &v, &mut dm, &mut dsd, 1.0 / 700.0);
+        let want_loss = t.batch_loss(&cache, &m, &v, &d, &mut dm, &mut dsd, 1.0 / 700.0);
         let mut want = t.net.zero_grads();
         t.net.backward(&cache, &dm, &dsd, &mut want, 1);
         for n_workers in [1usize, 3, 4] {
