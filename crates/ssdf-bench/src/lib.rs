@@ -382,6 +382,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
                 model,
                 certifier: certifier.as_ref().map(|c| c as &dyn ssdf_model::DistanceModel),
                 spheres: &spheres,
+                sensing_sigma_m: sigma,
                 noise_free: &p.noise_free,
                 world: &world0,
                 start: &p.start,

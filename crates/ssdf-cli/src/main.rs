@@ -16,8 +16,12 @@ mod train_cmd;
 use clap::{Parser, Subcommand};
 
 /// ssdf: stochastic implicit neural signed distance functions for safe motion planning.
+///
+/// Exit status: 0 = done; 1 = an error (bad input: the message names it); 2 = bad arguments;
+/// 3 = no valid result (`plan`: no path within the budget, the output file says why;
+/// `scene check`: the start or the goal is in collision).
 #[derive(Parser)]
-#[command(name = "ssdf", version, about, long_about = None, propagate_version = true)]
+#[command(name = "ssdf", version, about, propagate_version = true)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -67,7 +71,41 @@ enum Command {
     Model(model_cmd::ModelCommand),
 }
 
+/// Exit status of a command that ran correctly but has no valid result.
+pub const EXIT_NO_RESULT: i32 = 3;
+
+/// A command that ran to its end without a valid result (exit [`EXIT_NO_RESULT`]).
+#[derive(Debug)]
+pub struct NoResult(pub String);
+
+impl std::fmt::Display for NoResult {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for NoResult {}
+
+/// A reader that closed the pipe early (`ssdf robot info | head`): stop quietly, as Unix tools
+/// do (status 141, as if killed by SIGPIPE), instead of panicking in `println!`.
+fn quiet_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let text = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if text.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        default(info);
+    }));
+}
+
 fn main() {
+    quiet_on_broken_pipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(args) => demo_cmd::run(args),
@@ -76,11 +114,21 @@ fn main() {
         Command::Dataset(args) => dataset_cmd::run(args),
         Command::Train(args) => train_cmd::run(args),
         Command::Model(cmd) => model_cmd::run(cmd),
-        Command::Plan(args) => plan_cmd::run(args).map(|_| ()),
+        Command::Plan(args) => plan_cmd::run(args).and_then(|f| match f.status.as_str() {
+            "solved" => Ok(()),
+            status => Err(anyhow::Error::new(NoResult(format!(
+                "no valid path: {status}{}",
+                f.failure.as_ref().map(|r| format!(" ({r})")).unwrap_or_default()
+            )))),
+        }),
         Command::Risk(args) => risk_cmd::run(args),
         Command::Bench(args) => bench_cmd::run(args),
     };
     if let Err(e) = result {
+        if let Some(no) = e.downcast_ref::<NoResult>() {
+            eprintln!("no result: {no}");
+            std::process::exit(EXIT_NO_RESULT);
+        }
         eprintln!("error: {}", error_message(&e));
         std::process::exit(1);
     }

@@ -10,14 +10,10 @@ use ssdf_viz::{plot_panels, Panel, Series, BLUE, ORANGE};
 
 use crate::robot_cmd::{parse_q, RobotArgs};
 
-/// The shipped model for the built-in Fetch: `models/fetch` in the working directory, else in
-/// the source tree this binary was built from.
+/// The shipped model for the built-in Fetch ([`ssdf_model::shipped_model_dir`]): the same from
+/// any working directory (a `models/fetch` folder there is not used unless named).
 pub fn default_model_dir() -> PathBuf {
-    let local = PathBuf::from("models/fetch");
-    if local.join("config.json").is_file() {
-        return local;
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/fetch")
+    ssdf_model::shipped_model_dir()
 }
 
 /// `ssdf model` subcommands.

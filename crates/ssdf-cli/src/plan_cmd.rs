@@ -131,7 +131,7 @@ pub struct PlanArgs {
     #[arg(long, value_enum, default_value_t = Method::Proposed)]
     method: Method,
     /// Sphere radius inflation for the inflated method (0.2 = +20 %); the proposed method's
-    /// candidate uses 0.
+    /// candidates use `--candidate-inflation`.
     #[arg(long, default_value_t = 0.0)]
     inflation: f64,
     /// Sphere radius inflation of the world the proposed method's candidates are planned in
@@ -164,6 +164,11 @@ pub struct PlanArgs {
     /// every waypoint's bound while the model chooses the steps; docs/RESULTS.md point 4(g)).
     #[arg(long, value_enum, default_value_t = CertifyArg::Model)]
     certify: CertifyArg,
+    /// Plan with a network whose recorded validation error of μ (`config.json`'s
+    /// `last_epoch.val_mean_mae_m`) is above 30 mm, or that records no trained epoch: warn
+    /// instead of refusing. Its bound then means little.
+    #[arg(long)]
+    allow_inaccurate_model: bool,
     /// Seed of the candidate planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -358,7 +363,9 @@ pub struct PathFile {
     #[serde(default)]
     pub sigma_source: Option<String>,
     /// Proposed, not solved: why the kept run of Alg. 1 stopped (`budget_spent`,
-    /// `step_infeasible`, `retries_exhausted`, `start_unreachable`, `step_limit`); null otherwise.
+    /// `step_infeasible`, `retries_exhausted`, `start_unreachable`, `step_limit`), or why
+    /// nothing was planned (`start_above_budget`, `goal_above_budget`: that endpoint's own bound,
+    /// `start_bound` / `goal_bound`, exceeds `--risk`); null otherwise.
     #[serde(default)]
     pub failure: Option<String>,
     /// Proposed: candidates tried (each with one run of Alg. 1 per direction), null for the
@@ -368,6 +375,19 @@ pub struct PathFile {
     /// Proposed: why each failed attempt stopped, in order (the values of `failure`).
     #[serde(default)]
     pub attempt_failures: Vec<String>,
+    /// Proposed: the distance model planned with, its folder or `oracle`.
+    #[serde(default)]
+    pub model: Option<String>,
+    /// Proposed, a network: FNV-1a 64 of its `model.safetensors` (16 hex digits).
+    #[serde(default)]
+    pub model_weights_fnv64: Option<String>,
+    /// Proposed: the start configuration's own bound, every link of the robot (above `--risk`:
+    /// status `infeasible`, failure `start_above_budget`, nothing planned).
+    #[serde(default)]
+    pub start_bound: Option<f64>,
+    /// Proposed: the goal configuration's own bound (failure `goal_above_budget` above `--risk`).
+    #[serde(default)]
+    pub goal_bound: Option<f64>,
 }
 
 impl PlanArgs {
@@ -387,6 +407,7 @@ impl PlanArgs {
             goal_risk_weight: None,
             model_margin: None,
             certify: CertifyArg::Model,
+            allow_inaccurate_model: false,
             seed,
             candidates: CANDIDATES_DEFAULT,
             approach: APPROACH_DEFAULT_M,
@@ -487,6 +508,10 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         failure: None,
         attempts: None,
         attempt_failures: Vec::new(),
+        model: None,
+        model_weights_fnv64: None,
+        start_bound: None,
+        goal_bound: None,
     };
     if a.method == Method::Inflated {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
@@ -507,8 +532,18 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             let m = m.for_robot(&robot)?;
             m.check_sigma(p.sensing.sigma_m())
                 .with_context(|| format!("--model {} with --problem {}", model_dir.display(), a.problem.display()))?;
+            if a.allow_inaccurate_model {
+                if let Err(e) = m.check_accuracy(ssdf_model::MAX_PLANNING_VAL_MAE_M) {
+                    eprintln!("warning: --model {}: {e}", model_dir.display());
+                }
+            } else {
+                m.check_accuracy(ssdf_model::MAX_PLANNING_VAL_MAE_M)
+                    .with_context(|| format!("--model {}", model_dir.display()))?;
+            }
+            file.model_weights_fnv64 = Some(ssdf_model::weights_fnv64(&model_dir)?);
             Box::new(m)
         };
+        file.model = Some(model_dir.display().to_string());
         let tip = robot.tip_link().or_else(|| p.goal_pose.as_ref().and_then(|g| robot.link_index(&g.link).ok()));
         let Some(tip) = tip else {
             bail!("{}: the robot has no tip link and the problem no goal_pose", a.problem.display())
@@ -530,6 +565,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             model: model.as_ref(),
             certifier: exact.as_ref().map(|c| c as &dyn DistanceModel),
             spheres: &spheres,
+            sensing_sigma_m: p.sensing.sigma_m(),
             noise_free: &p.noise_free,
             world: &world,
             start: &p.start,
@@ -546,6 +582,11 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             approach: approach.as_ref(),
         };
         let multi = plan_safe_candidates(&problem, &options, &settings);
+        if let Some(e) = &multi.outcome.model_error {
+            bail!("--model {}: {e}", model_dir.display());
+        }
+        file.start_bound = Some(multi.start_bound);
+        file.goal_bound = Some(multi.goal_bound);
         let out = multi.outcome;
         file.seed = multi.seed;
         file.timings_s.insert("candidate_plan".into(), multi.extra_candidate_time_s);

@@ -13,6 +13,15 @@ use crate::scene_cmd::load_problem;
 
 /// Arguments of `ssdf risk`.
 ///
+/// What it measures: the probability that the robot — every link with collision geometry (the
+/// built-in Fetch's 111 spheres: base, torso and head included) — touches a sensed sphere whose
+/// centre is drawn from N(observed centre, σ²I₃), at any state of the path: its waypoints and
+/// the straight segments between them at the collision checker's resolution (1/32 rad), the
+/// states `ssdf plan` checks. The noise-free obstacles and self-collision are deterministic (a
+/// path touching them has risk 1). `ssdf plan`'s risk bound is a bound on this same quantity:
+/// the same robot (every link: the network's links from the model, the others from their exact
+/// geometry), the same obstacles; its per-waypoint terms are evaluated at the waypoints.
+///
 /// Example: ssdf risk --problem p.json --path path.json --samples 20000 --json
 #[derive(Args)]
 pub struct RiskArgs {
@@ -59,9 +68,12 @@ struct PerSphere {
 }
 
 /// Runs `ssdf risk`.
+/// Most Monte-Carlo samples one call may draw.
+const MAX_SAMPLES: usize = 100_000_000;
+
 pub fn run(a: RiskArgs) -> Result<()> {
-    if a.samples == 0 {
-        bail!("--samples must be at least 1");
+    if a.samples == 0 || a.samples > MAX_SAMPLES {
+        bail!("--samples must be in [1, {MAX_SAMPLES}], got {}", a.samples);
     }
     let (p, robot) = load_problem(&a.problem)?;
     let text = std::fs::read_to_string(&a.path).with_context(|| format!("--path: cannot read {}", a.path.display()))?;
@@ -72,8 +84,22 @@ pub fn run(a: RiskArgs) -> Result<()> {
     if waypoints.is_empty() {
         bail!("--path {}: 'waypoints' is empty (the plan did not produce a path)", a.path.display());
     }
+    if let Some(names) = v.get("joint_names").filter(|n| !n.is_null()) {
+        let names: Vec<String> = serde_json::from_value(names.clone())
+            .with_context(|| format!("--path {}: 'joint_names' must be an array of strings", a.path.display()))?;
+        let group: Vec<String> = robot.group_joint_names().iter().map(|s| s.to_string()).collect();
+        if names != group {
+            bail!(
+                "--path {}: its joint_names [{}] are not the problem's planning group [{}] (--problem {})",
+                a.path.display(),
+                names.join(", "),
+                group.join(", "),
+                a.problem.display()
+            );
+        }
+    }
     for (i, q) in waypoints.iter().enumerate() {
-        robot.check_dof(q).with_context(|| format!("--path {}: waypoint {i}", a.path.display()))?;
+        robot.check_configuration(q).with_context(|| format!("--path {}: waypoint {i}", a.path.display()))?;
     }
     let t0 = Instant::now();
     let s = RiskSettings { samples: a.samples, seed: a.seed, ..Default::default() };

@@ -163,14 +163,24 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             if !(max_goal_risk.is_finite() && max_goal_risk > 0.0) {
                 bail!("--max-goal-risk must be a probability in (0, 1], got {max_goal_risk}");
             }
-            if !(max_sphere_radius.is_finite() && max_sphere_radius >= 0.01) {
-                bail!("--max-sphere-radius must be at least 0.01 m, got {max_sphere_radius}");
+            if !(max_sphere_radius.is_finite() && (0.01..=1.0).contains(&max_sphere_radius)) {
+                bail!("--max-sphere-radius must be in [0.01, 1] m, got {max_sphere_radius}");
             }
-            if count == 0 {
-                bail!("--count must be at least 1");
+            if let Some(o) = overshoot {
+                // Each sphere may reach at most this far beyond the surface: below a few millimetres the
+                // covering needs ever smaller spheres and does not end.
+                if !(o.is_finite() && (0.005..=0.5).contains(&o)) {
+                    bail!("--overshoot must be in [0.005, 0.5] m, got {o}");
+                }
             }
-            if !(sigma.is_finite() && sigma >= 0.0) {
-                bail!("--sigma must be a non-negative number of metres, got {sigma}");
+            if count == 0 || count > 100_000 {
+                bail!("--count must be in [1, 100000], got {count}");
+            }
+            if !(sigma.is_finite() && (0.0..=ssdf_scene::problem::MAX_SIGMA_M).contains(&sigma)) {
+                bail!("--sigma must be in [0, {}] m, got {sigma}", ssdf_scene::problem::MAX_SIGMA_M);
+            }
+            if goal_candidates == 0 || goal_candidates > 1000 {
+                bail!("--goal-candidates must be in [1, 1000], got {goal_candidates}");
             }
             let robot = RobotModel::fetch();
             let settings = GeneratorSettings {
@@ -273,6 +283,13 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
                         if ok { "valid".to_string() } else { format!("IN COLLISION: {}", c.as_deref().unwrap_or("")) },
                     );
                 }
+            }
+            let invalid: Vec<String> = [("start", &out.start_contact), ("goal", &out.goal_contact)]
+                .iter()
+                .filter_map(|(what, c)| c.as_ref().map(|c| format!("{what} in collision: {c}")))
+                .collect();
+            if !invalid.is_empty() {
+                return Err(anyhow::Error::new(crate::NoResult(format!("{}: {}", file.display(), invalid.join("; ")))));
             }
         }
         SceneCommand::Render { file, out } => {

@@ -67,10 +67,18 @@ fn dataset_train_query_eval_pipeline() {
     let prob = dir.join("p.json");
     ok(&ssdf(&["scene", "generate", "--seed", "4", "--out", prob.to_str().unwrap()]));
     let path = dir.join("path.json");
-    for method in [vec!["--method", "inflated", "--inflation", "0"], vec!["--model", ms]] {
-        let mut args = vec!["plan", "--problem", prob.to_str().unwrap(), "--out", path.to_str().unwrap(), "--json"];
+    // The 3-epoch model's recorded validation error is far above what planning accepts: refused,
+    // naming the model and its error; `--allow-inaccurate-model` plans with a warning.
+    let (ps, paths) = (prob.to_str().unwrap(), path.to_str().unwrap());
+    fails_with(&ssdf(&["plan", "--problem", ps, "--model", ms, "--out", paths]), "validation error");
+    for method in [vec!["--method", "inflated", "--inflation", "0"], vec!["--model", ms, "--allow-inaccurate-model"]] {
+        let mut args = vec!["plan", "--problem", ps, "--out", paths, "--json"];
         args.extend(method.iter().copied());
-        let v: serde_json::Value = serde_json::from_str(&ok(&ssdf(&args))).unwrap();
+        let out = ssdf(&args);
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the path file on stdout");
+        // Exit 0 exactly when solved, 3 (no valid result) otherwise.
+        let code = out.status.code();
+        assert_eq!(code, Some(if v["status"] == "solved" { 0 } else { 3 }), "{v:?}");
         for key in ["joint_names", "waypoints", "risk_bound", "waypoint_risk", "candidate", "status", "timings_s"] {
             assert!(v.get(key).is_some(), "path file lacks '{key}'");
         }
@@ -98,7 +106,15 @@ fn dataset_train_query_eval_pipeline() {
             let attempts = v["attempts"].as_u64().expect("attempts") as usize;
             let failures = v["attempt_failures"].as_array().expect("attempt_failures");
             assert!(attempts >= 1 && failures.len() <= attempts, "{attempts} attempts, {failures:?}");
-            let reasons = ["budget_spent", "step_infeasible", "retries_exhausted", "start_unreachable", "step_limit"];
+            let reasons = [
+                "budget_spent",
+                "step_infeasible",
+                "retries_exhausted",
+                "start_unreachable",
+                "step_limit",
+                "start_above_budget",
+                "goal_above_budget",
+            ];
             assert!(failures.iter().all(|f| reasons.contains(&f.as_str().unwrap())), "{failures:?}");
             if status == "solved" {
                 assert!(v["failure"].is_null());
@@ -114,6 +130,7 @@ fn dataset_train_query_eval_pipeline() {
     );
     for (flag, field) in [
         ("--spacing=0", "waypoint_spacing_rad"),
+        ("--spacing=1e-9", "waypoint_spacing_rad"),
         ("--trust-region=-0.1", "trust_region"),
         ("--risk-weight=NaN", "risk_weight"),
         ("--candidates=0", "--candidates"),
@@ -157,12 +174,23 @@ fn dataset_train_query_eval_pipeline() {
         ]),
         "trained for robot",
     );
+    // A NaN in the weights (the first value of the data block, after the 8-byte header length
+    // and the JSON header): refused on load, naming the tensor.
+    let mut w = std::fs::read(m.join("model.safetensors")).unwrap();
+    let data_at = 8 + u64::from_le_bytes(w[..8].try_into().unwrap()) as usize;
+    w[data_at..data_at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(m.join("model.safetensors"), &w).unwrap();
+    fails_with(&ssdf(&["model", "query", "--model", ms, "--q", q, "--points", pts.to_str().unwrap()]), "non-finite");
     std::fs::write(m.join("model.safetensors"), b"not weights").unwrap();
     fails_with(
         &ssdf(&["model", "query", "--model", ms, "--q", q, "--points", pts.to_str().unwrap()]),
         "model.safetensors",
     );
-    assert!(!Path::new(&m.join("model.partial")).exists());
+    let partial = std::fs::read_dir(&m)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .any(|e| e.file_name().to_string_lossy().ends_with(".partial"));
+    assert!(!partial, "a temporary file was left in {}", m.display());
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -170,9 +170,10 @@ fn a_network_refuses_a_problem_with_another_sensing_sigma() {
         "σ = 0.03 m",
     );
     assert!(!bench_out.exists(), "no benchmark folder for a refused problem");
-    let v: serde_json::Value =
-        serde_json::from_str(&ok(&ssdf(&["plan", "--problem", ps, "--model", "oracle", "--out", os, "--json"])))
-            .unwrap();
-    assert!(v["status"].is_string());
+    // Planned (at σ = 3 cm its grasp goal's own bound is above Δ: reported as such, exit 3).
+    let planned = ssdf(&["plan", "--problem", ps, "--model", "oracle", "--out", os, "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&planned.stdout).expect("the path file on stdout");
+    assert_eq!(planned.status.code(), Some(if v["status"] == "solved" { 0 } else { 3 }), "{v}");
+    assert!(v["goal_bound"].as_f64().is_some());
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -5,7 +5,7 @@ use std::io::Write as _;
 use std::path::PathBuf;
 
 mod common;
-use common::{fails_with, ok, ssdf};
+use common::{fails_with, ok, ran, ssdf};
 
 #[test]
 fn generate_check_render() {
@@ -34,9 +34,11 @@ fn generate_check_render() {
     p["start"] = serde_json::json!([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let moved = dir.join("moved.json");
     std::fs::write(&moved, serde_json::to_string(&p).unwrap()).unwrap();
-    let v: serde_json::Value =
-        serde_json::from_str(&ok(&ssdf(&["scene", "check", moved.to_str().unwrap(), "--json"]))).unwrap();
-    let _ = v["start_valid"].as_bool().unwrap();
+    let (code, text) = ran(&ssdf(&["scene", "check", moved.to_str().unwrap(), "--json"]));
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    // Exit 3 (no valid result) exactly when an endpoint is in collision.
+    let valid = v["start_valid"].as_bool().unwrap() && v["goal_valid"].as_bool().unwrap();
+    assert_eq!(code, if valid { 0 } else { 3 });
 
     // Bad input: malformed JSON, negative dimension, wrong dof.
     let bad = dir.join("bad.json");
@@ -84,8 +86,9 @@ fn from_mbm_imports_real_problems() {
         "--out",
         out.to_str().unwrap(),
     ]));
-    let v: serde_json::Value =
-        serde_json::from_str(&ok(&ssdf(&["scene", "check", out.to_str().unwrap(), "--json"]))).unwrap();
+    let (code, text) = ran(&ssdf(&["scene", "check", out.to_str().unwrap(), "--json"]));
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(code, if v["start_valid"] == true && v["goal_valid"] == true { 0 } else { 3 });
     assert!(v["sensed_spheres"].as_u64().unwrap() > 300);
     let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     // The tuck start, in arm_with_torso order, by joint name from the request.

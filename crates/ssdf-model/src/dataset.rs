@@ -137,6 +137,13 @@ impl Default for DatasetSettings {
     }
 }
 
+/// Most rows a dataset may hold (about 24 GB at the Fetch's 8 joints would be 10⁹ rows; this
+/// keeps one well inside a 24 GB machine).
+pub const MAX_DATASET_ROWS: u64 = 400_000_000;
+/// Most noisy samples per point (their statistics are drawn in O(1) above 256, so more adds
+/// nothing).
+pub const MAX_NOISY: usize = 1_000_000_000;
+
 impl DatasetSettings {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), ModelError> {
@@ -154,6 +161,24 @@ impl DatasetSettings {
         }
         if self.n_noisy < 2 {
             return bad("n_noisy", format!("must be at least 2, got {}", self.n_noisy));
+        }
+        // Rows per configuration with every link's near and inside points (11 links for Fetch);
+        // the whole dataset must fit in memory (12 + 2n f32 per row).
+        let per_link = self.n_near_per_link.max(self.near_per_link_override.values().copied().max().unwrap_or(0))
+            + self.n_inside_per_link;
+        let per_config = (self.n_random as u128) + (per_link as u128) * 64;
+        let rows = per_config.saturating_mul(self.n_configs as u128);
+        if rows > MAX_DATASET_ROWS as u128 {
+            return bad(
+                "n_configs",
+                format!(
+                    "{} configurations × up to {per_config} points each exceed the {MAX_DATASET_ROWS} rows a dataset may hold",
+                    self.n_configs
+                ),
+            );
+        }
+        if self.n_noisy > MAX_NOISY {
+            return bad("n_noisy", format!("must be at most {MAX_NOISY}, got {}", self.n_noisy));
         }
         if !(self.sigma_m.is_finite() && self.sigma_m > 0.0) {
             return bad("sigma_m", format!("must be positive, got {}", self.sigma_m));

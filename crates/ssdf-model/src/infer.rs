@@ -8,6 +8,7 @@ use ssdf_robot::RobotModel;
 
 use crate::mlp::{encode_rows, input_dim, Cache, StochasticSdfNet};
 use crate::train::{read_config, ModelConfig};
+
 use crate::ModelError;
 
 /// μ, σ and ∂μ/∂q for a batch of (configuration, point) rows, K links each.
@@ -140,8 +141,20 @@ pub trait DistanceModel: Sync {
     }
 }
 
-/// Every pair names an existing point and link.
-fn check_pairs(pairs: &[(usize, usize)], points: usize, links: usize) -> Result<(), ModelError> {
+/// Every μ, σ and ∂μ/∂q of `out` is finite (weights that overflow give inf or NaN: no bound
+/// computed from them means anything).
+fn check_outputs(out: &DistanceEval) -> Result<(), ModelError> {
+    match out.mean.iter().chain(&out.std).chain(&out.dmean_dq).find(|v| !v.is_finite()) {
+        Some(v) => Err(ModelError::Format {
+            path: "model".into(),
+            message: format!("the network's output holds a non-finite value ({v}): its weights are unusable"),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Every pair names an existing point and link (`points` × `links`).
+pub fn check_pairs(pairs: &[(usize, usize)], points: usize, links: usize) -> Result<(), ModelError> {
     match pairs.iter().find(|&&(r, k)| r >= points || k >= links) {
         Some(&(r, k)) => Err(ModelError::Settings {
             field: "pairs",
@@ -181,13 +194,47 @@ fn chunk_rows(rows: usize) -> usize {
     rows.div_ceil(chunks.max(1)).clamp(1, CHUNK)
 }
 
+/// The largest validation μ error (mean absolute, all links, m) of a model that
+/// [`NeuralSdf::check_accuracy`] accepts for planning: the shipped Fetch model records 3.1 mm;
+/// a model 10 × worse would make every bound it gives meaningless.
+pub const MAX_PLANNING_VAL_MAE_M: f64 = 0.03;
+
+/// The shipped model for the built-in Fetch: `models/fetch` of the source tree this library was
+/// built from (found the same way from any working directory).
+pub fn shipped_model_dir() -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/fetch")
+}
+
 impl NeuralSdf {
-    /// Loads a model directory (`config.json` + `model.safetensors`).
+    /// Loads a model directory (`config.json` + `model.safetensors`). Every weight must be
+    /// finite.
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
         let config = read_config(dir)?;
         let net =
             StochasticSdfNet::load(&dir.join("model.safetensors"), config.joint_names.len(), config.link_names.len())?;
         Ok(Self { net, config, periodic: Vec::new() })
+    }
+
+    /// The model's `config.json`.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// Refuses a model whose recorded validation error of μ (`config.json`'s
+    /// `last_epoch.val_mean_mae_m`, mean over all links) exceeds `max_mae_m` (use
+    /// [`MAX_PLANNING_VAL_MAE_M`]), or that records no epoch: its bound would not mean anything.
+    pub fn check_accuracy(&self, max_mae_m: f64) -> Result<(), ModelError> {
+        let fmt = |message: String| Err(ModelError::Format { path: "model".into(), message });
+        match &self.config.last_epoch {
+            None => fmt("records no trained epoch (config.json has no last_epoch): train it first".into()),
+            Some(e) if e.val_mean_mae_m.is_nan() || e.val_mean_mae_m > max_mae_m => fmt(format!(
+                "its recorded validation error of μ is {:.1} mm (epoch {}), above the {:.0} mm a planning model may                  have: its risk bounds would not mean anything (train it longer; `--allow-inaccurate-model` plans                  with it anyway)",
+                e.val_mean_mae_m * 1e3,
+                e.epoch,
+                max_mae_m * 1e3
+            )),
+            Some(_) => Ok(()),
+        }
     }
 
     /// [`NeuralSdf::check_robot`], then wraps the robot's continuous joints into [−π, π] on
@@ -324,7 +371,7 @@ impl NeuralSdf {
                     }
                 },
             );
-        Ok(())
+        check_outputs(out)
     }
 
     /// One configuration × many points, optionally without ∂μ/∂q.
@@ -446,6 +493,7 @@ impl DistanceModel for NeuralSdf {
             out.mean.extend(cache.mean.iter().map(|&v| v as f64));
             out.std.extend(cache.std.iter().map(|&v| v as f64));
         }
+        check_outputs(out)?;
         let pairs = select(out);
         check_pairs(&pairs, points.len(), k)?;
         // Pairs per chunk of points, with their positions in `pairs`.

@@ -132,8 +132,8 @@ impl TrainSettings {
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return bad("learning_rate", format!("must be positive, got {}", self.learning_rate));
         }
-        if self.batch_size == 0 {
-            return bad("batch_size", "must be at least 1".into());
+        if self.batch_size == 0 || self.batch_size > 1 << 20 {
+            return bad("batch_size", format!("must be in [1, {}], got {}", 1 << 20, self.batch_size));
         }
         if !(0.0..1.0).contains(&self.validation_fraction) {
             return bad("validation_fraction", format!("must be in [0, 1), got {}", self.validation_fraction));

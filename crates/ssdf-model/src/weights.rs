@@ -43,7 +43,12 @@ pub fn read_tensor(st: &SafeTensors<'_>, name: &str, shape: &[usize], path: &str
     if t.shape() != shape {
         return Err(fmt(format!("tensor '{name}' has shape {:?}, expected {shape:?}", t.shape())));
     }
-    Ok(t.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect())
+    let values: Vec<f32> =
+        t.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(fmt(format!("tensor '{name}' holds a non-finite value ({}) at index {i}", values[i])));
+    }
+    Ok(values)
 }
 
 impl StochasticSdfNet {
@@ -93,10 +98,36 @@ impl StochasticSdfNet {
 /// Writes `bytes` to `path` via a temporary file in the same folder, so a crash or error never
 /// leaves a partial file under the final name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ModelError> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
     let io = |source| ModelError::Io { path: path.display().to_string(), source };
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    if path.is_dir() {
+        return Err(io(std::io::Error::new(std::io::ErrorKind::IsADirectory, "is a folder, not a file")));
+    }
+    // One temporary name per writer (process and call): concurrent writers of one file never
+    // share it; the last rename wins whole.
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp =
+        path.with_file_name(format!(".{name}.{}.{}.partial", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed)));
+    let result = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        // Disk full, permissions: leave no temporary file behind.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(io)
+}
+
+/// FNV-1a 64-bit hash of a model folder's `model.safetensors` (16 hex digits): which weights a
+/// path was planned with (`ssdf plan` records it in the path file).
+pub fn weights_fnv64(dir: &Path) -> Result<String, ModelError> {
+    let path = dir.join("model.safetensors");
+    let bytes = std::fs::read(&path).map_err(|source| ModelError::Io { path: path.display().to_string(), source })?;
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    Ok(format!("{h:016x}"))
 }
 
 #[cfg(test)]
@@ -113,6 +144,10 @@ mod tests {
         let p = dir.join("model.safetensors");
         net.save(&p).unwrap();
         let back = StochasticSdfNet::load(&p, 8, 11).unwrap();
+        // No temporary file is left beside it; a folder given as the file is refused.
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
+        assert_eq!(left.len(), 1, "{left:?}");
+        assert!(write_atomic(&dir, b"x").unwrap_err().to_string().contains("folder"));
         for (a, b) in net.layers().iter().zip(back.layers()) {
             assert_eq!(a.weight, b.weight);
             assert_eq!(a.bias, b.bias);

@@ -35,6 +35,7 @@ fn main() {
             &robot,
             &model,
             &p.sphere_list(),
+            p.sensing.sigma_m(),
             &p.noise_free,
             &[p.goal.clone(), p.goal.clone()],
             tip,

@@ -66,6 +66,7 @@ use ssdf_scene::Obstacle;
 use crate::ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikStatus, RiskPair};
 use crate::chain::{ChainBound, ChainEvent};
 use crate::tail::RiskBound;
+use crate::whole_robot::{Column, WholeRobotModel};
 
 /// Settings of the hierarchical planner.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -237,23 +238,18 @@ pub enum StepGradient {
 }
 
 /// [`StepGradient::Geometry`]: −n̂ᵀ J_link(x) with n̂ the unit gradient (central differences,
-/// ±1 µm) of the link's exact signed distance at `point_in_world`, or `None` where it is
-/// degenerate (|∇ₓd| < 0.1, e.g. at a kink of the union of shapes). `jac` is scratch.
+/// ±1 µm) of the column's exact signed distance (its link's, or one shape's) at
+/// `point_in_world`, or `None` where it is degenerate (|∇ₓd| < 0.1, e.g. at a kink of the union
+/// of shapes). `jac` is scratch.
 pub(crate) fn geometry_gradient(
     robot: &RobotModel,
     poses: &LinkPoses,
-    link: usize,
+    col: &Column,
     point_in_world: &Point3<f64>,
     jac: &mut Matrix6xX<f64>,
 ) -> Option<Vec<f64>> {
-    let h = 1e-6;
-    let dx: [f64; 3] = std::array::from_fn(|axis| {
-        let (mut a, mut b) = (*point_in_world, *point_in_world);
-        a[axis] += h;
-        b[axis] -= h;
-        (robot.signed_distance(poses, link, &a) - robot.signed_distance(poses, link, &b)) / (2.0 * h)
-    });
-    rigid_gradient(robot, poses, link, point_in_world, Some(&dx), jac)
+    let dx = crate::whole_robot::spatial_gradient(robot, poses, col, point_in_world);
+    rigid_gradient(robot, poses, col.link, point_in_world, Some(&dx), jac)
 }
 
 /// [`StepGradient::Rigid`]: −n̂ᵀ J_link(x) with n̂ = `dmean_dx` normalised, or `None` when the
@@ -346,10 +342,14 @@ impl SafePlanSettings {
         check(pos(self.risk_budget) && self.risk_budget < 1.0, "risk_budget", || {
             format!("must be in (0, 1), got {}", self.risk_budget)
         })?;
-        check(pos(self.waypoint_spacing_rad), "waypoint_spacing_rad", || {
-            format!("must be > 0, got {}", self.waypoint_spacing_rad)
+        // Below 1e-3 rad a candidate densifies into millions of waypoints (`--spacing 1e-9` once
+        // aborted on memory); above π nothing is left to densify.
+        check((1e-3..=std::f64::consts::PI).contains(&self.waypoint_spacing_rad), "waypoint_spacing_rad", || {
+            format!("must be in [0.001, π] rad, got {}", self.waypoint_spacing_rad)
         })?;
-        check(pos(self.trust_region), "trust_region", || format!("must be > 0, got {}", self.trust_region))?;
+        check(pos(self.trust_region) && self.trust_region <= std::f64::consts::PI, "trust_region", || {
+            format!("must be in (0, π] rad, got {}", self.trust_region)
+        })?;
         for (f, v) in [
             ("joint_weight", self.joint_weight),
             ("position_weight", self.position_weight),
@@ -361,8 +361,11 @@ impl SafePlanSettings {
             ("goal_step_m", self.goal_step_m),
             ("candidate_weight", self.candidate_weight),
         ] {
-            check(nonneg(v), f, || format!("must be ≥ 0, got {v}"))?;
+            check(nonneg(v) && v <= 1e12, f, || format!("must be in [0, 1e12], got {v}"))?;
         }
+        check(self.max_goal_steps <= 100_000, "max_goal_steps", || {
+            format!("must be ≤ 100000, got {}", self.max_goal_steps)
+        })?;
         check(pos(self.joint_weight), "joint_weight", || "must be > 0 (it makes each step strictly convex)".into())?;
         check(pos(self.cull_sigmas), "cull_sigmas", || format!("must be > 0, got {}", self.cull_sigmas))?;
         check(nonneg(self.jacobian_tail) && self.jacobian_tail < 1.0, "jacobian_tail", || {
@@ -454,6 +457,14 @@ pub enum SafePlanFailure {
     StartUnreachable,
     /// The step limit (candidate waypoints + `max_goal_steps`) ran out.
     StepLimit,
+    /// The start configuration's own bound (every link, [`CandidatesOutcome::start_bound`])
+    /// exceeds Δ: no path from it is within Δ. Reported before any planning.
+    StartAboveBudget,
+    /// The goal configuration's own bound ([`CandidatesOutcome::goal_bound`]) exceeds Δ.
+    /// Reported before any planning.
+    GoalAboveBudget,
+    /// The distance model returned an error ([`SafePlanOutcome::model_error`]).
+    ModelError,
 }
 
 /// Result, statistics and timings.
@@ -495,6 +506,10 @@ pub struct SafePlanOutcome {
     /// first waypoint's tip from the start's tip pose.
     #[serde(default)]
     pub reversed: bool,
+    /// The distance model's error, where it failed (non-finite output, wrong input): the run
+    /// stopped there with [`SafePlanFailure::ModelError`] and its bound means nothing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_error: Option<String>,
 }
 
 pub use ssdf_scene::densify;
@@ -520,18 +535,59 @@ struct Planner<'a> {
     spheres: &'a [([f64; 3], f64)],
     noise_free: &'a [Obstacle],
     s: &'a SafePlanSettings,
-    links: Vec<usize>,
+    /// The model's columns: the distance links, then any residual shapes.
+    cols: Vec<Column>,
     model_time: f64,
+    /// The first error the distance model returned (the run then stops: no bound is known).
+    model_error: Option<String>,
 }
 
-impl Planner<'_> {
+impl<'a> Planner<'a> {
+    /// A planner's per-waypoint evaluator over `model`'s columns: the robot's distance links,
+    /// then its residual links where `model` has them ([`WholeRobotModel`]).
+    fn new(
+        robot: &'a RobotModel,
+        model: &'a dyn DistanceModel,
+        spheres: &'a [([f64; 3], f64)],
+        noise_free: &'a [Obstacle],
+        s: &'a SafePlanSettings,
+    ) -> Self {
+        let cols = crate::whole_robot::model_columns(robot, model);
+        debug_assert_eq!(cols.len(), model.link_names().len());
+        Planner { robot, model, spheres, noise_free, s, cols, model_time: 0.0, model_error: None }
+    }
+
+    /// The step of a waypoint the model could not evaluate: an infinite bound, so no waypoint
+    /// settles on it; the error is kept for the outcome.
+    fn failed(&mut self, e: ssdf_model::ModelError) -> Step {
+        self.model_error.get_or_insert(e.to_string());
+        Step { pairs: Vec::new(), culled_mass: f64::INFINITY, fresh_risk: f64::INFINITY, events: Vec::new() }
+    }
+
+    /// The bound of one configuration alone, as the path's ledger would settle it as its first
+    /// waypoint: with chain accounting Hunter's bound over its events (the same sphere seen by
+    /// several links counted about once) plus the culled tail mass, with Boole accounting the
+    /// Boole sum over every pair.
+    fn state_bound(&mut self, q: &[f64]) -> f64 {
+        let mut poses = self.robot.new_poses();
+        self.robot.fk_unchecked(q, &mut poses);
+        let step = self.evaluate(q, &poses);
+        match self.s.risk_accounting {
+            RiskAccounting::Boole => step.fresh_risk,
+            RiskAccounting::Chain | RiskAccounting::ChainPrevious => {
+                ChainBound::new().propose(&step.events).0 + step.culled_mass
+            }
+        }
+    }
+
     /// How far any point of each distance link may move in one step, as culling assumes: the
     /// trust box's first-order bound, capped at [`SafePlanSettings::step_reach_m`].
     fn reach(&self, poses: &LinkPoses) -> Vec<f64> {
         let tr = self.s.trust_region;
-        self.links
+        self.cols
             .iter()
-            .map(|&l| {
+            .map(|col| {
+                let l = col.link;
                 let w = poses.world_from_link(l);
                 let (c, rho) = bounding(self.robot, l);
                 let c = w * c;
@@ -562,16 +618,19 @@ impl Planner<'_> {
 
     fn evaluate(&mut self, q: &[f64], poses: &LinkPoses) -> Step {
         let reach = self.reach(poses);
-        let k = self.links.len();
+        let k = self.cols.len();
         let bound = self.s.bound;
         // Each link's bounding sphere in the world: |p − c| − ρ ≤ d(p) is tried first, and the
         // exact distance is computed only where that lower bound does not cull the pair.
         let hulls: Vec<(Point3<f64>, f64)> = self
-            .links
+            .cols
             .iter()
-            .map(|&l| {
-                let (c, rho) = bounding(self.robot, l);
-                (poses.world_from_link(l) * c, rho)
+            .map(|col| {
+                let (c, rho) = match col.shape {
+                    None => bounding(self.robot, col.link),
+                    Some(s) => self.robot.links()[col.link].shapes[s].bounding_sphere_in_link(),
+                };
+                (poses.world_from_link(col.link) * c, rho)
             })
             .collect();
         // A culled pair adds its tail G(x) (x ≥ `cull_sigmas`); beyond cull_sigmas + 4 it adds
@@ -580,6 +639,23 @@ impl Planner<'_> {
         let far_x = self.s.cull_sigmas + 4.0;
         let far_tail = bound.value(far_x);
         let culled_tail = |x: f64| if x >= far_x { far_tail } else { bound.value(x) };
+        // The residual shapes of one link ([`crate::whole_robot`]) stand side by side: the first
+        // of each run carries the run's end and the link's enclosing sphere in the world, so a
+        // sphere far from the whole link skips its shapes at once.
+        let mut group_at: Vec<Option<(usize, Point3<f64>, f64)>> = vec![None; k];
+        let mut j = 0;
+        while j < k {
+            let col = self.cols[j];
+            let mut end = j + 1;
+            while col.shape.is_some() && end < k && self.cols[end].link == col.link && self.cols[end].shape.is_some() {
+                end += 1;
+            }
+            if col.shape.is_some() && end - j > 1 {
+                let (c, rho) = bounding(self.robot, col.link);
+                group_at[j] = Some((end, poses.world_from_link(col.link) * c, rho));
+            }
+            j = end;
+        }
         // Stage 1, spheres in parallel (a fixed order of summation: per-sphere sums, then in
         // sphere order).
         let screened: Vec<(f64, Vec<bool>)> = self
@@ -589,20 +665,33 @@ impl Planner<'_> {
                 let p = Point3::from(*c);
                 let mut mask = vec![false; k];
                 let mut mass = 0.0;
-                for (j, &l) in self.links.iter().enumerate() {
+                let mut j = 0;
+                while j < k {
+                    if let Some((end, gc, grho)) = group_at[j] {
+                        // reach is per link: the same for every shape of the run.
+                        let x_lower = ((p - gc).norm() - grho - r - reach[j] - 0.05) / 0.03;
+                        if x_lower >= self.s.cull_sigmas + 4.0 {
+                            mass += far_tail * (end - j) as f64;
+                            j = end;
+                            continue;
+                        }
+                    }
+                    let col = &self.cols[j];
                     let lower = (p - hulls[j].0).norm() - hulls[j].1;
                     let x_lower = (lower - r - reach[j] - 0.05) / 0.03;
                     if x_lower >= self.s.cull_sigmas + 4.0 {
                         mass += far_tail;
+                        j += 1;
                         continue;
                     }
-                    let d = self.robot.signed_distance(poses, l, &p);
+                    let d = col.distance(self.robot, poses, &p);
                     let x = (d - r - reach[j] - 0.05) / 0.03;
                     if x >= self.s.cull_sigmas {
                         mass += culled_tail(x);
                     } else {
                         mask[j] = true;
                     }
+                    j += 1;
                 }
                 (mass, mask)
             })
@@ -671,9 +760,9 @@ impl Planner<'_> {
                 }
                 grad_pairs
             };
-            self.model
-                .eval_points_select_pairs(q, &pts, &mut select, &mut e2, &mut g)
-                .expect("model evaluation on validated inputs");
+            if let Err(e) = self.model.eval_points_select_pairs(q, &pts, &mut select, &mut e2, &mut g) {
+                return self.failed(e);
+            }
         }
         self.model_time += t0.elapsed().as_secs_f64();
         let n = q.len();
@@ -694,7 +783,7 @@ impl Planner<'_> {
                                 StepGradient::Rigid => rigid_gradient(
                                     self.robot,
                                     poses,
-                                    self.links[j],
+                                    self.cols[j].link,
                                     &Point3::from(self.spheres[*si].0),
                                     g.dmean_dx.get(3 * p..3 * p + 3),
                                     &mut jac,
@@ -704,7 +793,7 @@ impl Planner<'_> {
                                 StepGradient::Geometry => geometry_gradient(
                                     self.robot,
                                     poses,
-                                    self.links[j],
+                                    &self.cols[j],
                                     &Point3::from(self.spheres[*si].0),
                                     &mut jac,
                                 )
@@ -760,7 +849,10 @@ impl Planner<'_> {
         }
         let mut e = DistanceEval::default();
         if from_model && !pts.is_empty() {
-            self.model.eval_points_no_jacobian(q, &pts, &mut e).expect("model evaluation on validated inputs");
+            if let Err(err) = self.model.eval_points_no_jacobian(q, &pts, &mut e) {
+                self.model_error.get_or_insert(err.to_string());
+                return Vec::new();
+            }
             self.model_time += t0.elapsed().as_secs_f64();
         }
         let mut events = Vec::with_capacity(pairs.len());
@@ -777,13 +869,13 @@ impl Planner<'_> {
                         let centre = pair.margin_m + self.spheres[*si].1 + self.s.model_margin_m;
                         std::array::from_fn(|axis| (e.mean(row * 3 + axis, j) - centre) / NORMAL_STEP_M)
                     } else {
-                        let l = self.links[j];
+                        let col = &self.cols[j];
                         let c = Point3::from(self.spheres[*si].0);
-                        let d0 = self.robot.signed_distance(poses, l, &c);
+                        let d0 = col.distance(self.robot, poses, &c);
                         std::array::from_fn(|axis| {
                             let mut p = c;
                             p[axis] += NORMAL_STEP_M;
-                            (self.robot.signed_distance(poses, l, &p) - d0) / NORMAL_STEP_M
+                            (col.distance(self.robot, poses, &p) - d0) / NORMAL_STEP_M
                         })
                     };
                     let norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
@@ -1001,13 +1093,14 @@ pub fn plan_safe(
     robot: &RobotModel,
     model: &dyn DistanceModel,
     spheres: &[([f64; 3], f64)],
+    sensing_sigma_m: f64,
     noise_free: &[Obstacle],
     candidate: &[Vec<f64>],
     tip: usize,
     goal_pose: &Isometry3<f64>,
     settings: &SafePlanSettings,
 ) -> SafePlanOutcome {
-    plan_safe_certified(robot, model, None, spheres, noise_free, candidate, tip, goal_pose, settings)
+    plan_safe_certified(robot, model, None, spheres, sensing_sigma_m, noise_free, candidate, tip, goal_pose, settings)
 }
 
 /// [`plan_safe`] with a `certifier`: a second distance model that settles the risk ledger —
@@ -1022,13 +1115,26 @@ pub fn plan_safe_certified(
     model: &dyn DistanceModel,
     certifier: Option<&dyn DistanceModel>,
     spheres: &[([f64; 3], f64)],
+    sensing_sigma_m: f64,
     noise_free: &[Obstacle],
     candidate: &[Vec<f64>],
     tip: usize,
     goal_pose: &Isometry3<f64>,
     settings: &SafePlanSettings,
 ) -> SafePlanOutcome {
-    plan_safe_cancellable(robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings, &|| false)
+    plan_safe_cancellable(
+        robot,
+        model,
+        certifier,
+        spheres,
+        sensing_sigma_m,
+        noise_free,
+        candidate,
+        tip,
+        goal_pose,
+        settings,
+        &|| false,
+    )
 }
 
 /// [`plan_safe_certified`] that stops at its next waypoint once `cancel` returns true (status
@@ -1040,6 +1146,7 @@ fn plan_safe_cancellable(
     model: &dyn DistanceModel,
     certifier: Option<&dyn DistanceModel>,
     spheres: &[([f64; 3], f64)],
+    sensing_sigma_m: f64,
     noise_free: &[Obstacle],
     candidate: &[Vec<f64>],
     tip: usize,
@@ -1047,8 +1154,19 @@ fn plan_safe_cancellable(
     settings: &SafePlanSettings,
     cancel: &(dyn Fn() -> bool + Sync),
 ) -> SafePlanOutcome {
-    let inputs =
-        AlgInputs { robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings, cancel };
+    let inputs = AlgInputs {
+        robot,
+        model,
+        certifier,
+        spheres,
+        sensing_sigma_m,
+        noise_free,
+        candidate,
+        tip,
+        goal_pose,
+        settings,
+        cancel,
+    };
     let run = |reverse| plan_safe_one(&inputs, reverse);
     match settings.direction {
         PlanDirection::Forward => run(false),
@@ -1079,6 +1197,8 @@ struct AlgInputs<'a> {
     model: &'a dyn DistanceModel,
     certifier: Option<&'a dyn DistanceModel>,
     spheres: &'a [([f64; 3], f64)],
+    /// The sensing σ (m): the residual links' pairs ([`crate::whole_robot`]).
+    sensing_sigma_m: f64,
     noise_free: &'a [Obstacle],
     candidate: &'a [Vec<f64>],
     tip: usize,
@@ -1090,19 +1210,28 @@ struct AlgInputs<'a> {
 
 /// One run of Alg. 1 in one direction ([`PlanDirection`]).
 fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
-    let AlgInputs { robot, model, certifier, spheres, noise_free, candidate, tip, goal_pose, settings, cancel } =
-        *inputs;
-    let t_total = Instant::now();
-    let n = robot.dof();
-    let new_planner = |model| Planner {
+    let AlgInputs {
         robot,
         model,
+        certifier,
         spheres,
+        sensing_sigma_m,
         noise_free,
-        s: settings,
-        links: robot.distance_links().to_vec(),
-        model_time: 0.0,
-    };
+        candidate,
+        tip,
+        goal_pose,
+        settings,
+        cancel,
+    } = *inputs;
+    let t_total = Instant::now();
+    let n = robot.dof();
+    // Every link with collision geometry is bounded: the distance links by the model, the
+    // others by the exact geometry ([`crate::whole_robot`]).
+    let whole = WholeRobotModel::wrap(robot, model, sensing_sigma_m);
+    let whole_cert = certifier.and_then(|c| WholeRobotModel::wrap(robot, c, sensing_sigma_m));
+    let model: &dyn DistanceModel = whole.as_ref().map_or(model, |w| w as &dyn DistanceModel);
+    let certifier: Option<&dyn DistanceModel> = whole_cert.as_ref().map(|w| w as &dyn DistanceModel).or(certifier);
+    let new_planner = |model| Planner::new(robot, model, spheres, noise_free, settings);
     let mut planner = new_planner(model);
     // The certifier's own evaluations settle the ledger (see [`plan_safe_certified`]).
     let mut cert_planner = certifier.map(new_planner);
@@ -1338,6 +1467,11 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
     if status == SafePlanStatus::GoalNotReached {
         failure = Some(SafePlanFailure::StepLimit);
     }
+    let model_error = planner.model_error.take().or_else(|| cert_planner.as_mut().and_then(|c| c.model_error.take()));
+    if model_error.is_some() {
+        status = SafePlanStatus::Infeasible;
+        failure = Some(SafePlanFailure::ModelError);
+    }
     if reverse {
         path.reverse();
         waypoint_risk.reverse();
@@ -1369,6 +1503,7 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         total_time_s: t_total.elapsed().as_secs_f64(),
         mean_pairs_per_step: pairs_total as f64 / (steps.max(1)) as f64,
         reversed: reverse,
+        model_error,
     }
 }
 
@@ -1383,6 +1518,9 @@ pub struct SafePlanProblem<'a> {
     pub certifier: Option<&'a dyn DistanceModel>,
     /// Sensed spheres (observed centre in the world, radius m).
     pub spheres: &'a [([f64; 3], f64)],
+    /// The sensing σ of the spheres' centres (m, the problem's `sensing.sigma_m`): the links the
+    /// model does not cover are bounded from the exact geometry with it ([`crate::whole_robot`]).
+    pub sensing_sigma_m: f64,
     /// Noise-free obstacles (the table).
     pub noise_free: &'a [Obstacle],
     /// The candidate planner's collision world (sensed spheres at the candidate inflation).
@@ -1508,6 +1646,72 @@ pub struct CandidatesOutcome {
     /// than `extra_candidate_time_s + safe_time_s`, which sum the durations of the attempts
     /// up to the one kept.
     pub wall_time_s: f64,
+    /// The start configuration's own bound, every link (the planner's accounting, as its first
+    /// waypoint): above Δ, the call returns [`SafePlanFailure::StartAboveBudget`] at once.
+    pub start_bound: f64,
+    /// The goal configuration's own bound, likewise ([`SafePlanFailure::GoalAboveBudget`]).
+    pub goal_bound: f64,
+}
+
+/// The bounds of `p`'s start and goal configurations alone, over every link of the robot (the
+/// model's links and the residual links from the exact geometry, [`crate::whole_robot`]), in
+/// `settings`' accounting; the certifier's where `p` has one. `Err`: the model's error.
+pub fn endpoint_bounds(p: &SafePlanProblem, settings: &SafePlanSettings) -> Result<(f64, f64), String> {
+    let model = p.certifier.unwrap_or(p.model);
+    let whole = WholeRobotModel::wrap(p.robot, model, p.sensing_sigma_m);
+    let model: &dyn DistanceModel = whole.as_ref().map_or(model, |w| w as &dyn DistanceModel);
+    let mut planner = Planner::new(p.robot, model, p.spheres, p.noise_free, settings);
+    let bounds = (planner.state_bound(p.start), planner.state_bound(p.goal));
+    match planner.model_error {
+        Some(e) => Err(e),
+        None => Ok(bounds),
+    }
+}
+
+/// The outcome of a call that planned nothing: the start alone, status
+/// [`SafePlanStatus::NoCandidate`], the tip's error from the goal pose at the start.
+fn no_candidate(
+    robot: &RobotModel,
+    start: &[f64],
+    tip: usize,
+    goal_pose: &Isometry3<f64>,
+    seed: u64,
+    candidate_status: crate::RrtStatus,
+) -> CandidatesOutcome {
+    let mut poses = robot.new_poses();
+    robot.fk_unchecked(start, &mut poses);
+    let e = pose_error(poses.world_from_link(tip), goal_pose);
+    CandidatesOutcome {
+        outcome: SafePlanOutcome {
+            status: SafePlanStatus::NoCandidate,
+            path: vec![start.to_vec()],
+            waypoint_risk: vec![0.0],
+            risk_bound: 0.0,
+            failed_step: None,
+            failure: None,
+            final_position_error_m: (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt(),
+            final_orientation_error_rad: (e[3] * e[3] + e[4] * e[4] + e[5] * e[5]).sqrt(),
+            steps: 0,
+            model_time_s: 0.0,
+            ccik_time_s: 0.0,
+            ccik_step_times_s: Vec::new(),
+            total_time_s: 0.0,
+            mean_pairs_per_step: 0.0,
+            reversed: false,
+            model_error: None,
+        },
+        candidate: Vec::new(),
+        candidate_status,
+        seed,
+        approach_m: None,
+        attempts: 0,
+        attempt_failures: Vec::new(),
+        extra_candidate_time_s: 0.0,
+        safe_time_s: 0.0,
+        wall_time_s: 0.0,
+        start_bound: 0.0,
+        goal_bound: 0.0,
+    }
 }
 
 /// Alg. 1 over up to `max_attempts` RRT-Connect candidates: the first planned with `seed`,
@@ -1542,8 +1746,50 @@ pub fn plan_safe_candidates(
     use rand::SeedableRng;
     use std::sync::atomic::{AtomicUsize, Ordering};
     use std::sync::{Mutex, OnceLock};
-    let SafePlanProblem { robot, model, certifier, spheres, noise_free, world, start, goal, tip, goal_pose } = *p;
+    let SafePlanProblem {
+        robot,
+        model,
+        certifier,
+        spheres,
+        sensing_sigma_m,
+        noise_free,
+        world,
+        start,
+        goal,
+        tip,
+        goal_pose,
+    } = *p;
     let wall = Instant::now();
+    // The endpoints' own bounds, over every link: an endpoint above Δ is reported before any
+    // planning (no path through it is within Δ by the planner's own bound).
+    let (start_bound, goal_bound) = match endpoint_bounds(p, settings) {
+        Ok(b) => b,
+        Err(e) => {
+            let mut b = no_candidate(robot, start, tip, goal_pose, c.seed, crate::RrtStatus::Solved);
+            b.outcome.status = SafePlanStatus::Infeasible;
+            b.outcome.failure = Some(SafePlanFailure::ModelError);
+            b.outcome.model_error = Some(e);
+            return b;
+        }
+    };
+    let endpoint_failure = if start_bound > settings.risk_budget {
+        Some(SafePlanFailure::StartAboveBudget)
+    } else if goal_bound > settings.risk_budget {
+        Some(SafePlanFailure::GoalAboveBudget)
+    } else {
+        None
+    };
+    if let Some(failure) = endpoint_failure {
+        let mut b = no_candidate(robot, start, tip, goal_pose, c.seed, crate::RrtStatus::Solved);
+        b.outcome.status = SafePlanStatus::Infeasible;
+        b.outcome.failure = Some(failure);
+        b.outcome.waypoint_risk = vec![start_bound];
+        b.outcome.risk_bound = start_bound;
+        b.start_bound = start_bound;
+        b.goal_bound = goal_bound;
+        b.wall_time_s = wall.elapsed().as_secs_f64();
+        return b;
+    }
     let n_attempts = c.max_attempts.max(1);
     // The approach states of each length in the schedule (the goal fixes them), built on
     // first use by whichever attempt needs them first: None inside = could not be built.
@@ -1575,7 +1821,19 @@ pub fn plan_safe_candidates(
     let not_needed = |k: usize| solved_at.load(Ordering::Relaxed) < k || timeout_at.load(Ordering::Relaxed) < k;
     // Alg. 1 on a candidate, stopped early once its attempt is not needed.
     let alg1 = |k: usize, path: &[Vec<f64>], sk: &SafePlanSettings| -> SafePlanOutcome {
-        plan_safe_cancellable(robot, model, certifier, spheres, noise_free, path, tip, goal_pose, sk, &|| not_needed(k))
+        plan_safe_cancellable(
+            robot,
+            model,
+            certifier,
+            spheres,
+            sensing_sigma_m,
+            noise_free,
+            path,
+            tip,
+            goal_pose,
+            sk,
+            &|| not_needed(k),
+        )
     };
     // Attempt k: RRT-Connect (seed + k) to the pre-grasp state of attempt k's approach (or to
     // the goal), then Alg. 1 on it. Independent of every other attempt (its own seed, shared
@@ -1684,11 +1942,15 @@ pub fn plan_safe_candidates(
                 extra_candidate_time_s: 0.0,
                 safe_time_s: 0.0,
                 wall_time_s: 0.0,
+                start_bound: 0.0,
+                goal_bound: 0.0,
             });
         }
         if solved {
             let mut b = best.expect("just set");
             b.attempts = kk + 1;
+            b.start_bound = start_bound;
+            b.goal_bound = goal_bound;
             b.attempt_failures = failures;
             b.extra_candidate_time_s = extra;
             b.safe_time_s = safe;
@@ -1696,41 +1958,10 @@ pub fn plan_safe_candidates(
             return b;
         }
     }
-    let mut b = best.unwrap_or_else(|| {
-        // No attempt found a candidate.
-        let mut poses = robot.new_poses();
-        robot.fk_unchecked(start, &mut poses);
-        let e = pose_error(poses.world_from_link(tip), goal_pose);
-        CandidatesOutcome {
-            outcome: SafePlanOutcome {
-                status: SafePlanStatus::NoCandidate,
-                path: vec![start.to_vec()],
-                waypoint_risk: vec![0.0],
-                risk_bound: 0.0,
-                failed_step: None,
-                failure: None,
-                final_position_error_m: (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt(),
-                final_orientation_error_rad: (e[3] * e[3] + e[4] * e[4] + e[5] * e[5]).sqrt(),
-                steps: 0,
-                model_time_s: 0.0,
-                ccik_time_s: 0.0,
-                ccik_step_times_s: Vec::new(),
-                total_time_s: 0.0,
-                mean_pairs_per_step: 0.0,
-                reversed: false,
-            },
-            candidate: Vec::new(),
-            candidate_status: last_status,
-            seed: c.seed,
-            approach_m: None,
-            attempts: 0,
-            attempt_failures: Vec::new(),
-            extra_candidate_time_s: 0.0,
-            safe_time_s: 0.0,
-            wall_time_s: 0.0,
-        }
-    });
+    let mut b = best.unwrap_or_else(|| no_candidate(robot, start, tip, goal_pose, c.seed, last_status));
     b.attempts = if b.candidate.is_empty() { 0 } else { tried };
+    b.start_bound = start_bound;
+    b.goal_bound = goal_bound;
     b.attempt_failures = failures;
     b.extra_candidate_time_s = extra;
     b.safe_time_s = safe;

@@ -11,17 +11,19 @@ pub mod hierarchical;
 pub mod oracle;
 pub mod rrt_connect;
 pub mod tail;
+pub mod whole_robot;
 
 pub use approach::{approach_states, candidate_with_approach, plan_to_approach, ApproachSettings};
 pub use ccik::{boole_sum, solve_ccik, CcikProblem, CcikSettings, CcikSolution, CcikStatus, RiskPair};
 pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;
 pub use hierarchical::{
-    attempt_settings, candidate_world, densify, plan_safe, plan_safe_candidates, plan_safe_certified, CandidateOptions,
-    CandidatesOutcome, ChainNormals, PairSigma, PlanDirection, RiskAccounting, SafePlanFailure, SafePlanOutcome,
-    SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient, ATTEMPT_APPROACH_SCALES,
+    attempt_settings, candidate_world, densify, endpoint_bounds, plan_safe, plan_safe_candidates, plan_safe_certified,
+    CandidateOptions, CandidatesOutcome, ChainNormals, PairSigma, PlanDirection, RiskAccounting, SafePlanFailure,
+    SafePlanOutcome, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient, ATTEMPT_APPROACH_SCALES,
     ATTEMPT_RISK_WEIGHT_SCALES, CANDIDATE_INFLATION_DEFAULT, GOAL_STEP_M, GOAL_STEP_RAD,
 };
 pub use oracle::OracleDistance;
 pub use rrt_connect::{path_length, rrt_connect, simplify, RrtOutcome, RrtSettings, RrtStatus};
 pub use tail::{erfc, normal_tail, RiskBound};
+pub use whole_robot::{model_columns, residual_columns, residual_links, Column, WholeRobotModel};

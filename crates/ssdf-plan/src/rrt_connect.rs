@@ -193,7 +193,10 @@ pub fn path_length(path: &[Vec<f64>]) -> f64 {
 }
 
 /// Shortens a valid path: vertex reduction, random shortcuts, vertex reduction again. Every
-/// new straight segment is checked with the world's motion validity.
+/// segment of the result is checked with the world's motion validity at the checker's states
+/// (the ones `ssdf risk` checks): a shortcut between points inside two segments checks the
+/// shortcut and both pieces of the old segments it keeps (re-interpolated, their states are not
+/// the old segment's), and a result with any invalid segment is replaced by `path` itself.
 pub fn simplify<R: Rng + ?Sized>(
     robot: &RobotModel,
     world: &CollisionWorld,
@@ -231,7 +234,11 @@ pub fn simplify<R: Rng + ?Sized>(
         if new >= old - 1e-9 {
             continue;
         }
-        if world.motion_valid(robot, &a, &b, &mut poses) {
+        let b_next = if j + 1 < p.len() { Some(&p[j + 1]) } else { None };
+        if world.motion_valid(robot, &a, &b, &mut poses)
+            && world.motion_valid(robot, &p[i], &a, &mut poses)
+            && b_next.is_none_or(|n| world.motion_valid(robot, &b, n, &mut poses))
+        {
             let mut np = p[..=i].to_vec();
             np.push(a);
             np.push(b);
@@ -247,7 +254,11 @@ pub fn simplify<R: Rng + ?Sized>(
         }
     }
     reduce(&mut p, &mut poses);
-    p
+    if p.windows(2).all(|w| world.motion_valid(robot, &w[0], &w[1], &mut poses)) {
+        p
+    } else {
+        path.to_vec()
+    }
 }
 
 /// Plans from `start` to `goal` in `world` (sensed spheres with the chosen inflation, noise-free

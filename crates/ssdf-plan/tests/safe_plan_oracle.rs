@@ -99,7 +99,7 @@ fn oracle_plan_reaches_goal_within_budget() {
     // Keep the two objects farthest from the can: a feasible but non-trivial set.
     let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(2, |o| o == "Object1" || o == "Object5");
     let s = SafePlanSettings::default();
-    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
     assert!(out.final_position_error_m <= s.goal_position_tolerance_m);
     assert!(out.final_orientation_error_rad <= s.goal_orientation_tolerance_rad);
@@ -134,7 +134,7 @@ fn chain_bound_covers_monte_carlo_and_beats_per_waypoint_sums() {
         risk_accounting: ssdf_plan::RiskAccounting::Chain,
         ..Default::default()
     };
-    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     assert!(out.risk_bound <= s.risk_budget + 1e-12);
     assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);
     assert_deterministically_valid(&robot, &p, &out.path);
@@ -176,6 +176,7 @@ fn approach_candidate_reaches_a_grasp_between_objects() {
         model: &oracle,
         certifier: None,
         spheres: &spheres,
+        sensing_sigma_m: p.sensing.sigma_m(),
         noise_free: &p.noise_free,
         world: &world,
         start: &p.start,
@@ -221,7 +222,7 @@ fn steps_never_cross_the_table() {
         risk_accounting: ssdf_plan::RiskAccounting::Chain,
         ..Default::default()
     };
-    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     assert!(out.path.len() > 20, "the plan must get going: {:?}", out.status);
     assert_deterministically_valid(&robot, &p, &out.path);
     let mc = mc(&robot, &p, &out.path, 5000);
@@ -246,11 +247,12 @@ fn reverse_plan_runs_from_the_start_to_the_goal_within_its_bound() {
         ..Default::default()
     };
     let forward = settings(ssdf_plan::PlanDirection::Forward);
-    let fwd = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &forward);
+    let fwd =
+        plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &forward);
     assert_ne!(fwd.status, SafePlanStatus::Solved, "forward was expected to fail on this candidate");
     assert!(!fwd.reversed);
     let s = settings(ssdf_plan::PlanDirection::Reverse);
-    let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
     assert!(out.reversed);
     assert_eq!(out.path.first().unwrap(), &p.start, "a reversed path must begin at the start");
@@ -272,6 +274,7 @@ fn reverse_plan_runs_from_the_start_to_the_goal_within_its_bound() {
         &robot,
         &oracle,
         &spheres,
+        p.sensing.sigma_m(),
         &p.noise_free,
         &cand,
         tip,
@@ -297,7 +300,8 @@ fn goal_steps_move_the_tip_at_most_the_step_limit() {
             max_goal_steps: 12,
             ..Default::default()
         };
-        let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &only_start, tip, &goal_pose, &s);
+        let out =
+            plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &only_start, tip, &goal_pose, &s);
         let mut poses = robot.new_poses();
         let at: Vec<_> = out
             .path
@@ -365,13 +369,14 @@ fn exact_certification_keeps_the_bound_of_an_optimistic_model() {
         ..Default::default()
     };
     let biased = Optimistic(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
-    let alone = plan_safe(&robot, &biased, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let alone = plan_safe(&robot, &biased, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     let mc_alone = mc(&robot, &p, &alone.path, 8000);
     let certified = ssdf_plan::plan_safe_certified(
         &robot,
         &biased,
         Some(&oracle),
         &spheres,
+        p.sensing.sigma_m(),
         &p.noise_free,
         &cand,
         tip,
@@ -418,7 +423,7 @@ fn failures_name_their_reason_and_keep_the_bound() {
             direction: ssdf_plan::PlanDirection::Reverse,
             ..Default::default()
         };
-        let out = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+        let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
         // The run's first waypoint (reversed: the goal configuration, the path's last) is
         // charged whatever its own risk; nothing after it may break Δ.
         let own = *out.waypoint_risk.last().unwrap();
@@ -453,12 +458,12 @@ fn geometry_normals_equal_the_exact_models_own() {
         ..Default::default()
     };
     assert_eq!(base.chain_normals, ssdf_plan::ChainNormals::Geometry);
-    let geo = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let geo = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
     let s = SafePlanSettings { chain_normals: ssdf_plan::ChainNormals::Model, ..base.clone() };
-    let model = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let model = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     // And a bound that does depend on the normals: without parents (Boole) it is larger.
     let s = SafePlanSettings { risk_accounting: ssdf_plan::RiskAccounting::Boole, ..base.clone() };
-    let boole = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let boole = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     eprintln!(
         "geometry normals: {:?} bound {:.6} ({} waypoints); model normals: {:?} bound {:.6}; Boole: {:?} bound {:.6}",
         geo.status,
@@ -525,11 +530,12 @@ fn rigid_step_gradient_equals_the_exact_one() {
         step_gradient: ssdf_plan::StepGradient::Model,
         ..Default::default()
     };
-    let exact = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let exact = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
     let spatial = SpatialOnly(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
     let s = SafePlanSettings { step_gradient: ssdf_plan::StepGradient::Rigid, ..base.clone() };
-    let rigid = plan_safe(&robot, &spatial, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
-    let blind = plan_safe(&robot, &spatial, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let rigid = plan_safe(&robot, &spatial, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let blind =
+        plan_safe(&robot, &spatial, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
     eprintln!(
         "exact ∂d/∂q: {:?} bound {:.6} ({} waypoints); rigid from ∇ₓμ: {:?} bound {:.6} ({}); zero ∂μ/∂q: {:?} bound {:.6} ({})",
         exact.status,
@@ -584,10 +590,10 @@ fn geometry_step_gradient_equals_the_exact_one() {
         ..Default::default()
     };
     assert_eq!(SafePlanSettings::default().step_gradient, ssdf_plan::StepGradient::Geometry);
-    let exact = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let exact = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
     let values = ValuesOnly(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
     let s = SafePlanSettings { step_gradient: ssdf_plan::StepGradient::Geometry, ..base.clone() };
-    let geometry = plan_safe(&robot, &values, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let geometry = plan_safe(&robot, &values, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     eprintln!(
         "exact ∂d/∂q: {:?} bound {:.6} ({} waypoints); geometry normals: {:?} bound {:.6} ({})",
         exact.status,
@@ -641,6 +647,7 @@ fn concurrent_attempts_equal_sequential_ones() {
             model: &oracle,
             certifier: None,
             spheres: &spheres,
+            sensing_sigma_m: p.sensing.sigma_m(),
             noise_free: &p.noise_free,
             world: &world,
             start: &p.start,
@@ -679,6 +686,7 @@ fn concurrent_attempts_equal_sequential_ones() {
                 &oracle,
                 None,
                 &spheres,
+                p.sensing.sigma_m(),
                 &p.noise_free,
                 &cand.path,
                 tip,
@@ -736,12 +744,12 @@ fn sensing_sigma_replaces_the_models_sigma_everywhere() {
         ..Default::default()
     };
     assert_eq!(base.pair_sigma, ssdf_plan::PairSigma::Model);
-    let exact = plan_safe(&robot, &oracle, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let exact = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
     let wide = WideSigma(OracleDistance::new(robot.clone(), sigma));
-    let own = plan_safe(&robot, &wide, &spheres, &p.noise_free, &cand, tip, &goal_pose, &base);
+    let own = plan_safe(&robot, &wide, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
     let s = SafePlanSettings { pair_sigma: ssdf_plan::PairSigma::Sensing { sigma_m: sigma }, ..base.clone() };
     assert!(s.validate().is_ok());
-    let sensed = plan_safe(&robot, &wide, &spheres, &p.noise_free, &cand, tip, &goal_pose, &s);
+    let sensed = plan_safe(&robot, &wide, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
     eprintln!(
         "exact: {:?} bound {:.6}; model σ × 1.5: {:?} bound {:.6}; sensing σ: {:?} bound {:.6}",
         exact.status, exact.risk_bound, own.status, own.risk_bound, sensed.status, sensed.risk_bound
@@ -753,4 +761,71 @@ fn sensing_sigma_replaces_the_models_sigma_everywhere() {
     assert!(own.risk_bound > 1.5 * exact.risk_bound, "a wider σ should raise the bound");
     let bad = SafePlanSettings { pair_sigma: ssdf_plan::PairSigma::Sensing { sigma_m: 0.0 }, ..base };
     assert!(bad.validate().unwrap_err().to_string().contains("pair_sigma"));
+}
+
+/// `setup(2, Object1 | Object5)` with one more sensed sphere (radius 2 cm) in front of the
+/// Fetch base, below the table, `gap_m` from the base's front sphere (base frame (0.08, 0.06,
+/// 0.16), radius 0.22 m): a risk that no distance link sees — the base never moves.
+fn setup_with_sphere_at_base(gap_m: f64) -> Setup {
+    let mut s = setup(2, |o| o == "Object1" || o == "Object5");
+    // |c − (0.08, ±0.06, 0.16)| = 0.22 + 0.02 + gap along x.
+    let x = 0.08 + ((0.24 + gap_m).powi(2) - 0.06f64.powi(2)).sqrt();
+    s.p.sensed_spheres.push(ssdf_scene::SensedSphere { centre: [x, 0.0, 0.16], radius_m: 0.02, object: "wall".into() });
+    s.spheres = s.p.sphere_list();
+    s
+}
+
+/// The bound covers the whole robot, as `ssdf risk` does: a sensed sphere 3.8 cm in front of
+/// the base (which no distance link models) carries a few per cent of collision probability at
+/// every state. The planner's bound must cover the path's Monte-Carlo risk (independent: every
+/// one of the 111 robot spheres, every state at the checker's resolution) — with the 11
+/// distance links alone it was the bound of the problem without that sphere (≈ 0.01).
+#[test]
+fn bound_covers_a_sphere_near_the_base() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup_with_sphere_at_base(0.038);
+    let start_mc = mc(&robot, &p, std::slice::from_ref(&p.start), 20_000);
+    assert!(start_mc.ci95[0] > 0.01, "the sphere at the base must carry risk at the start: {start_mc:?}");
+    let s = SafePlanSettings { risk_accounting: ssdf_plan::RiskAccounting::Chain, ..Default::default() };
+    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
+    let mc = mc(&robot, &p, &out.path, 20_000);
+    eprintln!(
+        "sphere at the base: start MC {:.4} {:?}; path bound {:.4}, MC {:.4} {:?}",
+        start_mc.risk, start_mc.ci95, out.risk_bound, mc.risk, mc.ci95
+    );
+    assert!(mc.ci95[0] <= out.risk_bound, "MC risk {mc:?} above the bound {}", out.risk_bound);
+    assert!(start_mc.ci95[0] <= out.risk_bound, "the bound {} misses the start's own risk", out.risk_bound);
+}
+
+/// A start whose own risk exceeds Δ (a sensed sphere 5 mm from the base: MC risk ≈ 0.4 at the
+/// start alone) is reported as such before any planning, with the start's bound.
+#[test]
+fn start_above_budget_is_reported_before_planning() {
+    let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup_with_sphere_at_base(0.005);
+    let start_mc = mc(&robot, &p, std::slice::from_ref(&p.start), 20_000);
+    assert!(start_mc.ci95[0] > 0.1, "{start_mc:?}");
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    let rrt = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
+    let problem = ssdf_plan::SafePlanProblem {
+        robot: &robot,
+        model: &oracle,
+        certifier: None,
+        spheres: &spheres,
+        sensing_sigma_m: p.sensing.sigma_m(),
+        noise_free: &p.noise_free,
+        world: &world,
+        start: &p.start,
+        goal: &p.goal,
+        tip,
+        goal_pose: &goal_pose,
+    };
+    let options =
+        ssdf_plan::CandidateOptions { first: Some(&cand), seed: 0, max_attempts: 6, rrt: &rrt, approach: None };
+    let s = SafePlanSettings { risk_accounting: ssdf_plan::RiskAccounting::Chain, ..Default::default() };
+    let multi = ssdf_plan::plan_safe_candidates(&problem, &options, &s);
+    assert_eq!(multi.outcome.status, SafePlanStatus::Infeasible);
+    assert_eq!(multi.outcome.failure, Some(ssdf_plan::SafePlanFailure::StartAboveBudget));
+    assert_eq!(multi.attempts, 0, "nothing is planned");
+    assert!(multi.start_bound >= start_mc.ci95[0], "start bound {} below its MC risk {start_mc:?}", multi.start_bound);
+    assert!(multi.start_bound > s.risk_budget);
 }

@@ -29,7 +29,9 @@ mod urdf;
 pub use clearance::ClearanceField;
 pub use error::RobotError;
 pub use geometry::{CollisionShape, ConvexHull, Geometry};
-pub use model::{Joint, JointKind, JointLimits, Link, LinkPoses, RobotModel, RobotSummary, SelfCollisionReport};
+pub use model::{
+    Joint, JointKind, JointLimits, Link, LinkPoses, RobotModel, RobotSummary, SelfCollisionReport, MAX_CONTINUOUS_RAD,
+};
 pub use urdf::UrdfOptions;
 
 /// Re-export of the math types used in the public API.

@@ -25,6 +25,11 @@ pub enum JointKind {
     Fixed,
 }
 
+/// Largest |value| of a continuous joint (rad) a configuration may hold: any angle is reachable
+/// within ±π, and a path between far-apart values (10³ rad) would need millions of checked
+/// states.
+pub const MAX_CONTINUOUS_RAD: f64 = 100.0;
+
 /// Position limits of a joint (rad or m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct JointLimits {
@@ -554,20 +559,16 @@ impl RobotModel {
         Ok(())
     }
 
-    /// Checks length, finiteness and joint limits (tolerance 1e-9; continuous joints are free).
+    /// Checks length, finiteness and joint limits (tolerance 1e-9); a continuous joint (no
+    /// limits) must lie within ±[`MAX_CONTINUOUS_RAD`].
     pub fn check_configuration(&self, q: &[f64]) -> Result<(), RobotError> {
         self.check_dof(q)?;
         for (i, &v) in q.iter().enumerate() {
             let j = &self.joints[self.group[i]];
-            if let Some(l) = j.limits {
-                if v < l.lower - 1e-9 || v > l.upper + 1e-9 {
-                    return Err(RobotError::OutOfLimits {
-                        joint: j.name.clone(),
-                        value: v,
-                        lower: l.lower,
-                        upper: l.upper,
-                    });
-                }
+            let (lower, upper) = j.limits.map_or((-MAX_CONTINUOUS_RAD, MAX_CONTINUOUS_RAD), |l| (l.lower, l.upper));
+            // NaN fails both comparisons' negation: refused too.
+            if !(v >= lower - 1e-9 && v <= upper + 1e-9) {
+                return Err(RobotError::OutOfLimits { joint: j.name.clone(), value: v, lower, upper });
             }
         }
         Ok(())

@@ -112,79 +112,108 @@ fn parry_shape(shape: &Primitive) -> (SharedShape, Isometry3<f64>) {
     }
 }
 
-fn cell(p: f64) -> i32 {
-    // floor(p / CELL_M) without the libm call (10 % of RRT-Connect's time when it was `floor`).
-    let v = p * (1.0 / CELL_M);
-    let i = v as i32;
-    if (i as f64) > v {
-        i - 1
-    } else {
-        i
-    }
-}
+/// Most cells the sphere grid may hold: a scene that spans more space gets coarser cells, so
+/// its memory stays bounded (a sensed outlier 100 m away once asked for 18.9 GB).
+const GRID_MAX_CELLS: usize = 1 << 21;
 
-/// A dense uniform grid of sphere indices over the spheres' bounding box.
+/// A sphere whose radius exceeds this many cells is kept in a list that every query returns,
+/// instead of in every cell it overlaps.
+const GRID_BIG_CELLS: f64 = 4.0;
+
+/// A uniform grid of sphere indices over the spheres' bounding box: 10 cm cells, coarser where
+/// the box would need more than [`GRID_MAX_CELLS`]; spheres larger than [`GRID_BIG_CELLS`] cells
+/// and spheres with non-finite values in a list of their own (checked on every query).
 struct DenseGrid {
-    lo: [i32; 3],
-    dims: [i32; 3],
+    lo: [f64; 3],
+    inv_cell: f64,
+    dims: [usize; 3],
     cells: Vec<Vec<u32>>,
+    big: Vec<u32>,
 }
 
 impl DenseGrid {
     fn new(centres: &[Point3<f64>], radii: &[f64]) -> Self {
-        if centres.is_empty() {
-            return Self { lo: [0; 3], dims: [0; 3], cells: Vec::new() };
-        }
-        let mut lo = [i32::MAX; 3];
-        let mut hi = [i32::MIN; 3];
-        for (c, &r) in centres.iter().zip(radii) {
-            for a in 0..3 {
-                lo[a] = lo[a].min(cell(c[a] - r));
-                hi[a] = hi[a].max(cell(c[a] + r));
+        let mut g = Self { lo: [0.0; 3], inv_cell: 1.0 / CELL_M, dims: [0; 3], cells: Vec::new(), big: Vec::new() };
+        let finite = |i: usize| centres[i].iter().all(|v| v.is_finite()) && radii[i].is_finite();
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for (i, (c, &r)) in centres.iter().zip(radii).enumerate() {
+            if finite(i) {
+                for a in 0..3 {
+                    lo[a] = lo[a].min(c[a] - r);
+                    hi[a] = hi[a].max(c[a] + r);
+                }
             }
         }
-        let dims = [hi[0] - lo[0] + 1, hi[1] - lo[1] + 1, hi[2] - lo[2] + 1];
-        let mut g = Self { lo, dims, cells: vec![Vec::new(); (dims[0] * dims[1] * dims[2]) as usize] };
+        if lo.iter().chain(&hi).any(|v| !v.is_finite()) {
+            g.big = (0..centres.len() as u32).collect();
+            return g;
+        }
+        let extent = [0, 1, 2].map(|a| (hi[a] - lo[a]).max(CELL_M));
+        let volume: f64 = extent.iter().product();
+        let cell_m = CELL_M.max((volume / GRID_MAX_CELLS as f64).cbrt() * 1.01);
+        let dims = [0, 1, 2].map(|a| ((extent[a] / cell_m).ceil() as usize).clamp(1, GRID_MAX_CELLS));
+        if dims.iter().product::<usize>() > GRID_MAX_CELLS {
+            g.big = (0..centres.len() as u32).collect();
+            return g;
+        }
+        g.lo = lo;
+        g.inv_cell = 1.0 / cell_m;
+        g.dims = dims;
+        g.cells = vec![Vec::new(); dims[0] * dims[1] * dims[2]];
         for (i, (c, &r)) in centres.iter().zip(radii).enumerate() {
-            g.for_cells(c, r, |cell| cell.push(i as u32));
+            if !finite(i) || r > GRID_BIG_CELLS * cell_m {
+                g.big.push(i as u32);
+                continue;
+            }
+            if let Some((a, b)) = g.range(c, r) {
+                for x in a[0]..=b[0] {
+                    for y in a[1]..=b[1] {
+                        for z in a[2]..=b[2] {
+                            let k = g.index(x, y, z);
+                            g.cells[k].push(i as u32);
+                        }
+                    }
+                }
+            }
         }
         g
     }
 
-    fn index(&self, x: i32, y: i32, z: i32) -> usize {
-        (((x - self.lo[0]) * self.dims[1] + (y - self.lo[1])) * self.dims[2] + (z - self.lo[2])) as usize
+    fn index(&self, x: usize, y: usize, z: usize) -> usize {
+        (x * self.dims[1] + y) * self.dims[2] + z
     }
 
-    /// Calls `f` on every cell the cube of half-size `r` around `c` overlaps (clamped to the grid).
-    fn for_cells(&mut self, c: &Point3<f64>, r: f64, mut f: impl FnMut(&mut Vec<u32>)) {
-        let (a, b) = self.range(c, r);
-        for x in a[0]..=b[0] {
-            for y in a[1]..=b[1] {
-                for z in a[2]..=b[2] {
-                    let i = self.index(x, y, z);
-                    f(&mut self.cells[i]);
-                }
-            }
+    /// The cells the cube of half-size `r` around `c` overlaps, clamped to the grid; `None` when
+    /// the cube misses the grid (or the grid is empty).
+    fn range(&self, c: &Point3<f64>, r: f64) -> Option<([usize; 3], [usize; 3])> {
+        if self.cells.is_empty() {
+            return None;
         }
-    }
-
-    fn range(&self, c: &Point3<f64>, r: f64) -> ([i32; 3], [i32; 3]) {
         let mut a = [0; 3];
         let mut b = [0; 3];
         for k in 0..3 {
-            a[k] = cell(c[k] - r).max(self.lo[k]);
-            b[k] = cell(c[k] + r).min(self.lo[k] + self.dims[k] - 1);
+            let lo = (c[k] - r - self.lo[k]) * self.inv_cell;
+            let hi = (c[k] + r - self.lo[k]) * self.inv_cell;
+            // NaN compares false: such a query sees no cell (only the big list).
+            if !(hi >= 0.0 && lo < self.dims[k] as f64) {
+                return None;
+            }
+            a[k] = lo.max(0.0) as usize;
+            b[k] = (hi as usize).min(self.dims[k] - 1);
         }
-        (a, b)
+        Some((a, b))
     }
 
-    /// Sphere indices in the cells a query cube overlaps (indices may repeat).
+    /// Sphere indices in the cells a query cube overlaps, then the big list (indices may repeat).
     fn query<'a>(&'a self, c: &Point3<f64>, r: f64) -> impl Iterator<Item = u32> + 'a {
-        let (a, b) = if self.cells.is_empty() { ([1; 3], [0; 3]) } else { self.range(c, r) };
-        (a[0]..=b[0]).flat_map(move |x| {
-            (a[1]..=b[1])
-                .flat_map(move |y| (a[2]..=b[2]).flat_map(move |z| self.cells[self.index(x, y, z)].iter().copied()))
-        })
+        let (a, b) = self.range(c, r).unwrap_or(([1; 3], [0; 3]));
+        (a[0]..=b[0])
+            .flat_map(move |x| {
+                (a[1]..=b[1])
+                    .flat_map(move |y| (a[2]..=b[2]).flat_map(move |z| self.cells[self.index(x, y, z)].iter().copied()))
+            })
+            .chain(self.big.iter().copied())
     }
 }
 

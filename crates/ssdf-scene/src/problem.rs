@@ -58,6 +58,14 @@ impl RobotSpec {
     }
 }
 
+/// Largest sensing σ a problem may hold (m): beyond it no sensed sphere says where anything is.
+pub const MAX_SIGMA_M: f64 = 1.0;
+/// Largest sensed-sphere radius a problem may hold (m).
+pub const MAX_SPHERE_RADIUS_M: f64 = 10.0;
+/// Largest |coordinate| of a sensed centre (m, base frame). Far spheres are fine (the collision
+/// grid stays bounded); this only keeps the arithmetic meaningful.
+pub const MAX_COORDINATE_M: f64 = 1e6;
+
 /// How the sensed spheres' centres are observed.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -145,18 +153,22 @@ impl Problem {
             o.validate(context)?;
         }
         let s = self.sensing.sigma_m();
-        if !(s.is_finite() && s >= 0.0) {
-            return Err(field_err(context, "sensing.sigma_m", format!("must be ≥ 0, got {s}")));
+        if !(s.is_finite() && (0.0..=MAX_SIGMA_M).contains(&s)) {
+            return Err(field_err(context, "sensing.sigma_m", format!("must be in [0, {MAX_SIGMA_M}] m, got {s}")));
         }
         for (i, sp) in self.sensed_spheres.iter().enumerate() {
-            if !sp.centre.iter().all(|v| v.is_finite()) {
-                return Err(field_err(context, &format!("sensed_spheres[{i}].centre"), "not finite"));
+            if !sp.centre.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORDINATE_M) {
+                return Err(field_err(
+                    context,
+                    &format!("sensed_spheres[{i}].centre"),
+                    format!("must be finite and within ±{MAX_COORDINATE_M:e} m of the base"),
+                ));
             }
-            if !(sp.radius_m.is_finite() && sp.radius_m > 0.0) {
+            if !(sp.radius_m.is_finite() && sp.radius_m > 0.0 && sp.radius_m <= MAX_SPHERE_RADIUS_M) {
                 return Err(field_err(
                     context,
                     &format!("sensed_spheres[{i}].radius_m"),
-                    format!("must be positive, got {}", sp.radius_m),
+                    format!("must be in (0, {MAX_SPHERE_RADIUS_M}] m, got {}", sp.radius_m),
                 ));
             }
         }

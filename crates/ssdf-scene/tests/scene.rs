@@ -141,6 +141,31 @@ fn collision_checker_agrees_with_brute_force_in_a_dense_cloud() {
     assert!(free > 50 && free < 1_000 - 50);
 }
 
+/// Far sensed spheres (a point-cloud outlier at 100 m, spheres at 10⁴, 10⁵ and 10³⁰ m, a 5 m
+/// sphere): the world builds in bounded memory (it once asked for 18.9 GB at 100 m and
+/// panicked beyond) and still agrees with the brute-force checker, the generated problem's
+/// spheres included.
+#[test]
+fn far_and_huge_spheres_keep_the_checker_bounded_and_exact() {
+    let p = &problems(1)[0];
+    let robot = RobotModel::fetch();
+    let mut spheres = p.sphere_list();
+    for far in [100.0, 200.0, 1e4, 1e5, 1e30, -1e30] {
+        spheres.push(([far, far, far], 0.02));
+    }
+    spheres.push(([0.0, 2.0, 0.0], 5.0));
+    let t = std::time::Instant::now();
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    assert!(t.elapsed().as_secs_f64() < 30.0, "world build took {:?}", t.elapsed());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    free_states_agreeing_with_brute_force(&world, &robot, &mut rng, 500, "far and huge spheres");
+    // Without the 5 m sphere (which touches every state), some states are free.
+    spheres.pop();
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    let free = free_states_agreeing_with_brute_force(&world, &robot, &mut rng, 1_000, "far spheres");
+    assert!(free > 50, "{free} free");
+}
+
 #[test]
 fn problem_files_round_trip_and_reject_bad_input() {
     let p = &problems(1)[0];

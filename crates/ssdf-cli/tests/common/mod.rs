@@ -20,3 +20,11 @@ pub fn fails_with(out: &Output, needle: &str) {
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(!e.contains("panicked") && e.contains(needle), "stderr: {e}");
 }
+
+/// Asserts the command ran to its end — exit 0, or 3 (no valid result: an unsolved plan, an
+/// endpoint in collision) — and returns its exit code and stdout.
+pub fn ran(out: &Output) -> (i32, String) {
+    let code = out.status.code().unwrap_or(-1);
+    assert!(code == 0 || code == 3, "exit {code}, stderr: {}", String::from_utf8_lossy(&out.stderr));
+    (code, String::from_utf8_lossy(&out.stdout).into_owned())
+}
