@@ -121,3 +121,20 @@ fn invalid_or_risky_endpoints_exit_with_no_result() {
     assert!(err.contains("start in collision") && !err.contains("panicked"), "stderr: {err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Generated problem 5025, the 0 % baseline: its shortcut once kept a re-interpolated piece of
+/// its last segment that went 3e-5 m into the noise-free can, and `plan` called it solved. Every
+/// state `ssdf risk` checks must now be clear of the noise-free obstacles.
+#[test]
+fn a_solved_baseline_path_is_valid_at_every_checked_state() {
+    let dir = temp_dir("shortcut");
+    let (p, path) = (dir.join("p.json"), dir.join("path.json"));
+    let (ps, paths) = (p.to_str().unwrap(), path.to_str().unwrap());
+    ok(&ssdf(&["scene", "generate", "--seed", "5025", "--out", ps]));
+    ok(&ssdf(&["plan", "--problem", ps, "--method", "inflated", "--inflation", "0", "--out", paths]));
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&ssdf(&["risk", "--problem", ps, "--path", paths, "--samples", "200", "--json"])))
+            .unwrap();
+    assert_eq!(v["deterministic_collision"], false, "{v}");
+    std::fs::remove_dir_all(&dir).ok();
+}
