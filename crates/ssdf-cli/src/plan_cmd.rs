@@ -40,19 +40,14 @@ pub enum BoundArg {
 /// How waypoint risks add up to the path bound.
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum AccountingArg {
-    /// `chain`, for every model (kept as the default's name for scripts that pass it). Until
-    /// the stage-5 weights it meant `boole` with a network; measured on the paper set
-    /// (docs/RESULTS.md point 4): with the stage-5 network, no margin and `--direction
-    /// reverse`, chain-previous solves 16 of 50 with every solved path within its bound, boole
-    /// none; with the stage-7 network chain solves 35 (2 above their bound), chain-previous 20
-    /// (1 above); with the stage-10 network (the shipped one) chain solves 41, none above its
-    /// bound; with exact distances chain solves 50 of 50, all within their bound.
+    /// `chain`, for every model (the default's name, kept for scripts that pass it). The
+    /// measurements behind it: docs/RESULTS.md point 4.
     Auto,
     /// Hunter's bound along the path: a sphere seen at consecutive waypoints, by several
     /// links, or again after the path swung away from it, is counted once.
     Chain,
-    /// `chain` with parents only at the previous and the current waypoint (the form before
-    /// 2026-12-15): a path that swings back to a sphere pays its approach again.
+    /// `chain` with parents only at the previous and the current waypoint: a path that swings
+    /// back to a sphere pays its approach again.
     ChainPrevious,
     /// The paper's Boole sum over waypoints, links and spheres.
     Boole,
@@ -83,12 +78,9 @@ pub enum CertifyArg {
 /// Which end Alg. 1 starts from (see `ssdf_plan::PlanDirection`).
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum DirectionArg {
-    /// `reverse` with a network, `both` with `--model oracle`. Measured on the paper set
-    /// (docs/RESULTS.md point 4): with the stage-5 network, forward runs after a failed reverse
-    /// run solve 1 more problem (17 instead of 16 of 50) but end 14 of their partial paths above
-    /// their bound (the network errs where they stop, in the grasp's clutter) and double the
-    /// p95 time; reverse alone: 1 of its 47 returned paths above its bound, a partial one, by
-    /// 0.005.
+    /// `reverse` with a network, `both` with `--model oracle`: a network's forward runs after
+    /// a failed reverse run stop in the grasp's clutter, where it errs, and end above their
+    /// bound (docs/RESULTS.md point 4).
     Auto,
     /// From the goal back to the start, then (if that fails) from the start, on each candidate.
     Both,
@@ -216,9 +208,8 @@ pub struct PlannerOverrides {
     pub candidate_weight: Option<f64>,
     /// Where the chain bound's unit normals come from (the correlation of two events of one
     /// sphere; the events' probabilities always come from the model): `geometry` = the robot's
-    /// exact link geometry (default; measured on the paper set with the shipped network: 43
-    /// of 50 solved, none above its bound), `model` = the model's μ (the form until
-    /// 2026-12-18: 41 of 50, none above). The same with `--model oracle`.
+    /// exact link geometry (default), `model` = the model's μ (docs/RESULTS.md point 4(k)).
+    /// The same with `--model oracle`.
     #[arg(long, value_enum)]
     pub chain_normals: Option<NormalsArg>,
     /// How each CCIK step's ∂μ/∂q is taken (each pair's μ and σ always come from the model,

@@ -179,10 +179,9 @@ pub struct NeuralSdf {
     pub periodic: Vec<bool>,
 }
 
-/// Most rows per parallel chunk. 256 rather than 128 (2026-12-20): a planner's call of ~360 rows
-/// then runs as two chunks of 180 instead of four of 90, and the matrix products run more
-/// efficiently on taller blocks (per-row cost 4.7 → 3.3 µs from 128 to 512 rows): the same paths
-/// on all 50 paper problems, 3–4 % less planning time summed over them (docs/RESULTS.md point 5).
+/// Most rows per parallel chunk: a planner's call of ~360 rows runs as two chunks of 180, and the
+/// matrix products run more efficiently on taller blocks (per-row cost 4.7 → 3.3 µs from 128 to
+/// 512 rows; docs/RESULTS.md point 5).
 const CHUNK: usize = 256;
 
 /// Rows per parallel chunk: at most [`CHUNK`], and a chunk count that is a multiple of the

@@ -218,8 +218,7 @@ impl ChainBound {
     }
 
     /// A bound with no waypoints yet whose parents are only the previous and the current
-    /// waypoint's events (the form used until 2026-12-15; looser on paths that come back to a
-    /// sphere).
+    /// waypoint's events (looser on paths that come back to a sphere).
     pub fn previous_only() -> Self {
         Self { use_peaks: false, ..Self::default() }
     }

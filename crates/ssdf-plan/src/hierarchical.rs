@@ -23,13 +23,12 @@
 //!   it at the new waypoint's fresh evaluation, and is retried if that breaks the budget).
 //!   (3) Jacobians ∂μ/∂q (the expensive part of the network) are computed only for the kept
 //!   pairs whose tail at the current waypoint is ≥ `jacobian_tail` (1e-15: within ~16 cm at
-//!   σ = 2 cm), in the same model call as stage 2
+//!   σ = 2 cm), in the same model call as the network's screening
 //!   ([`DistanceModel::eval_points_select_pairs`]; the network keeps its forward pass and
 //!   runs one reverse-mode pass per pair instead of 8 forward-mode tangents per sphere for
 //!   all 11 links); the other kept pairs enter the step as constants, and the new waypoint's fresh
-//!   evaluation counts them exactly. On problem 0 the sphere-level form cut the model time per
-//!   plan 4× (0.48 → 0.11 s exact geometry, 0.64 → 0.22 s network); the pair-level reverse
-//!   mode then 0.28 → 0.17 s (network, stage 10; `docs/RESULTS.md` point 5). (4) Chain events
+//!   evaluation counts them exactly (`docs/RESULTS.md` point 5 measures what this saves). (4)
+//!   Chain events
 //!   get unit normals ∇ₓd by forward differences (+5 mm) of the robot's exact geometry
 //!   ([`ChainNormals::Geometry`], the default) or of the model's μ ([`ChainNormals::Model`])
 //!   on the spheres with a pair whose tail is ≥ 1e-7; the others are counted in full.
@@ -105,11 +104,9 @@ pub struct SafePlanSettings {
     /// Subtracted from every network distance μ before its tail is taken (m): a margin for the
     /// model's own error near contact, which the paper's bound assumes to be zero. Default 0,
     /// the paper's formulation: the network's σ head already widens the tail where its μ errs
-    /// (σ² ≈ σ*² + error², `models/fetch/MODEL_CARD.md`), and with the stage-5 weights, chain
-    /// accounting and reverse planning every solved path of the paper set is within its bound
-    /// without a margin (16 of 50 solved), while 2 cm (the default until then, chosen for the
-    /// stage-1/2 weights, which erred by 2–10 cm near contact) solved none (`docs/RESULTS.md`
-    /// point 4).
+    /// (σ² ≈ σ*² + error², `models/fetch/MODEL_CARD.md`); with chain accounting and reverse
+    /// planning every solved path of the paper set is within its bound without a margin
+    /// (`docs/RESULTS.md` point 4).
     pub model_margin_m: f64,
     /// Culling threshold in units of σ_cull.
     pub cull_sigmas: f64,
@@ -212,10 +209,8 @@ pub enum StepGradient {
     /// link), ∂μ/∂q ≈ −n̂ᵀ J_k. The network's direct ∂μ/∂q errs systematically where it errs
     /// in q — the steps then lower the risk the network sees more than the true one (they
     /// chase its errors, `docs/RESULTS.md` point 4(k)); its slope in x is learned over points
-    /// spread all around each link. Measured on the paper set with the shipped network
-    /// (proposed alone, 2026-12-18, point 4(l)): 44 of 50 solved, none above its bound, mean
-    /// Monte-Carlo risk of the solved 0.019, against 43, none above and 0.029 with
-    /// [`StepGradient::Model`]. A model that gives no ∇ₓμ (or one shorter than 0.1) falls
+    /// spread all around each link (measured against [`StepGradient::Model`]:
+    /// `docs/RESULTS.md` point 4(l)). A model that gives no ∇ₓμ (or one shorter than 0.1) falls
     /// back to its ∂μ/∂q; for exact distances (`--model oracle`) the two are the same.
     Rigid,
     /// The model's own ∂μ/∂q (reverse mode through the encoding), the paper's form.
@@ -227,12 +222,8 @@ pub enum StepGradient {
     /// a step moves a link away from a sensed sphere needs no learned model, while every
     /// pair's μ and σ — hence every waypoint's risk and the reported bound — are still the
     /// stochastic SDF's, fresh at every waypoint. It needs no reverse pass through the
-    /// network. Measured on the paper set with the shipped network (proposed alone,
-    /// 2026-12-18, `docs/RESULTS.md` point 4(m)): the same 44 of 50 solved as
-    /// [`StepGradient::Rigid`], none above its bound, mean Monte-Carlo risk of the solved
-    /// 0.014 (max 0.033) against 0.019 (max 0.069), Alg. 1 median / p95 0.24 / 2.02 s against
-    /// 0.27 / 2.70 s in back-to-back runs; on 100 held-out generated problems (seeds
-    /// 100..199, with [`ATTEMPT_RISK_WEIGHT_SCALES`]) 95 solved against 89.
+    /// network. Against [`StepGradient::Rigid`] it solves as many paper problems at a lower
+    /// Monte-Carlo risk and more held-out ones (`docs/RESULTS.md` point 4(m)).
     #[default]
     Geometry,
 }
@@ -282,13 +273,11 @@ pub enum ChainNormals {
     /// Forward differences (+5 mm) of the robot's exact link geometry at the sensed centre: the
     /// correlation is a property of the sensing model and of the robot's known shape, which
     /// the stochastic SDF does not model (it gives each pair's μ and σ, not their joint law);
-    /// no network points. Measured on the paper set with the shipped network (proposed alone,
-    /// 2026-12-18, `docs/RESULTS.md` point 4(k)): 43 of 50 solved, none above its bound, bound
-    /// 2.46× the Monte-Carlo risk (median), against 41, none above and 2.73× with
-    /// [`ChainNormals::Model`]. With exact distances (`--model oracle`) both are the same.
+    /// no network points. It solves more and bounds tighter than [`ChainNormals::Model`]
+    /// (`docs/RESULTS.md` point 4(k)). With exact distances (`--model oracle`) both are the same.
     #[default]
     Geometry,
-    /// Forward differences (+5 mm) of the distance model's μ (the form until 2026-12-18): the
+    /// Forward differences (+5 mm) of the distance model's μ: the
     /// network's slope in the point, kinked and off by its own errors, so it understates the
     /// correlation of events that are nearly the same event.
     Model,
@@ -656,7 +645,7 @@ impl<'a> Planner<'a> {
             }
             j = end;
         }
-        // Stage 1, spheres in parallel (a fixed order of summation: per-sphere sums, then in
+        // First pass (exact geometry), spheres in parallel (a fixed order of summation: per-sphere sums, then in
         // sphere order).
         let screened: Vec<(f64, Vec<bool>)> = self
             .spheres
@@ -705,14 +694,14 @@ impl<'a> Planner<'a> {
             }
         }
         let t0 = Instant::now();
-        // Stage 2: screen with the network's μ and σ; then gradients (∂μ/∂q for the step, ∂μ/∂x
+        // Second pass: screen with the network's μ and σ; then gradients (∂μ/∂q for the step, ∂μ/∂x
         // for the chain bound's normals) only for the kept pairs whose tail at the current
         // waypoint is ≥ `jacobian_tail`, in the same model call (the network keeps its forward
         // pass); the other kept pairs enter the step as constants (their fresh value at the
         // next waypoint counts in full).
         let mut e2 = DistanceEval::default();
         let mut g = PairGradients::default();
-        // (sphere, mask, stage-2 row)
+        // (sphere, mask, second-pass row)
         let mut kept: Vec<(usize, Vec<bool>, usize)> = Vec::with_capacity(keep.len());
         let mut grad_of: Vec<Option<usize>> = Vec::new();
         if !keep.is_empty() {
@@ -1009,25 +998,19 @@ pub const GOAL_STEP_RAD: f64 = 0.15;
 
 /// Step of the normals' forward differences ∇ₓd ≈ (d(c + h e_a) − d(c))/h (m), of the exact
 /// geometry or, with [`ChainNormals::Model`], of the model's μ from the waypoint's own μ at the
-/// centre (3 model points per sphere). Central differences (±5 mm, 6
-/// points, until 2026-12-18) gave the same solved set on the paper set with the shipped
-/// network (41 of 50, every path within its bound) at twice the points; steps of 1.5 / 2 / 3
-/// cm (and central ±2 cm, the sensor's σ) solved 41 / 40 / 42 (41), none above its bound —
-/// the budget's edge, not a trend (`docs/RESULTS.md` point 5).
+/// centre (3 model points per sphere). Central differences and longer steps solve the same
+/// problems at up to twice the points (`docs/RESULTS.md` point 5).
 const NORMAL_STEP_M: f64 = 0.005;
 
 /// Default [`SafePlanSettings::step_reach_m`] (m). A step that follows the candidate's
 /// 0.15 rad spacing moves the hand by ~5–10 cm; pairs the cap leaves out are still counted at
-/// the new waypoint (and a step is retried where they break the budget). 10 cm until
-/// 2026-12-18 (morning): 5 cm gave 41–42 of the paper set's 50 against 41, every path within
-/// its bound, with a quarter fewer network points per plan (`docs/RESULTS.md` point 5).
+/// the new waypoint (and a step is retried where they break the budget). Against 10 cm: as
+/// many solved, a quarter fewer network points per plan (`docs/RESULTS.md` point 5).
 pub const STEP_REACH_M: f64 = 0.05;
 
 /// Chain events get normals (and so parents) only on spheres with a pair whose tail is at least
-/// this; the others are counted in full, at most this much per pair and waypoint. 1e-9 until
-/// 2026-12-18: on paper problem 21, 1249 of the 3325 spheres that got normals had no pair
-/// above 1e-7 (their pairs now add ≤ 1e-7 each in full: ~2e-7 per waypoint); a third fewer
-/// normal points.
+/// this; the others are counted in full, at most this much per pair and waypoint (~2e-7 per
+/// waypoint on a paper problem), for a third fewer normal points than at 1e-9.
 const NORMAL_TAIL: f64 = 1e-7;
 
 /// A deterministic row's margin never exceeds the goal configuration's clearance minus this (m).
@@ -1563,9 +1546,8 @@ pub const ATTEMPT_APPROACH_SCALES: [f64; 3] = [1.0, 1.5, 0.6];
 /// and the two weights. The weight trades following the candidate against lowering the risk
 /// each step sees; which one a problem needs near its budget's edge differs from problem to
 /// problem. Chosen on 100 held-out generated problems (seeds 100..199, not the benchmark's
-/// 0..49), shipped network, 2026-12-18: alternating [1, 3] solved 47 and 48 of the two sets of
-/// 50 against 43 and 45 with one weight for all attempts ([1, 2], [1, 5] and [1, 10]: 46 of the
-/// first 50 each); on the paper set the same 44 of 50 (`docs/RESULTS.md` point 4(m)).
+/// 0..49): alternating [1, 3] solved 47 and 48 of the two sets of 50 against 43 and 45 with one
+/// weight for all attempts (`docs/RESULTS.md` point 4(m)).
 pub const ATTEMPT_RISK_WEIGHT_SCALES: [f64; 2] = [1.0, 3.0];
 
 /// The settings attempt `k` of [`plan_safe_candidates`] runs Alg. 1 with: `settings` with the
@@ -1732,12 +1714,9 @@ fn no_candidate(
 /// stopped at its next sample or waypoint; the results are read in attempt order, so the
 /// outcome is the sequential one (test `concurrent_attempts_equal_sequential_ones`), and the
 /// call returns as soon as the lowest solved attempt's predecessors are done.
-/// [`CandidatesOutcome::wall_time_s`] is the call's wall-clock time. Measured on the paper set
-/// with the shipped network (2026-12-20, `ssdf plan` on each of the 50 problems, alternating
-/// with the binary that ran attempt 0 alone and then pairs that waited for each other, both
-/// orders): summed wall time 32.8 / 33.4 s → 24.6 / 24.5 s, p95 2.47 / 2.36 s → 1.71 / 1.86 s,
-/// median 0.29 / 0.28 s → 0.26 / 0.27 s, the same 50 paths. (2026-12-18, pairs against one
-/// attempt after the other: p95 5.89 → 4.64 s, summed 73.3 → 62.9 s.)
+/// [`CandidatesOutcome::wall_time_s`] is the call's wall-clock time (against attempts in
+/// pairs that wait for each other: the same paths, paper-set p95 about 25 % lower;
+/// `docs/RESULTS.md` point 5).
 pub fn plan_safe_candidates(
     p: &SafePlanProblem,
     c: &CandidateOptions,
