@@ -108,6 +108,10 @@ pub struct BenchSettings {
     /// (`ssdf plan --sigma-source sensing`; false = the paper).
     #[serde(default)]
     pub sensing_sigma: bool,
+    /// Which states the bound covers (`None` = `SafePlanSettings`' default, every checked
+    /// state; `ssdf plan --bound-states`).
+    #[serde(default)]
+    pub bound_states: Option<ssdf_plan::BoundStates>,
 }
 
 fn forward() -> PlanDirection {
@@ -148,6 +152,7 @@ impl Default for BenchSettings {
             chain_normals: None,
             step_gradient: None,
             sensing_sigma: false,
+            bound_states: None,
         }
     }
 }
@@ -167,6 +172,7 @@ impl BenchSettings {
             candidate_weight: self.candidate_weight.unwrap_or(d.candidate_weight),
             chain_normals: self.chain_normals.unwrap_or(d.chain_normals),
             step_gradient: self.step_gradient.unwrap_or(d.step_gradient),
+            bound_states: self.bound_states.unwrap_or(d.bound_states),
             ..d
         }
     }

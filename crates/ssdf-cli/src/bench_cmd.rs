@@ -196,6 +196,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         chain_normals: a.overrides.chain_normals.map(crate::plan_cmd::NormalsArg::setting),
         step_gradient: a.overrides.step_gradient.map(crate::plan_cmd::GradientArg::setting),
         sensing_sigma: a.overrides.sigma_source == Some(crate::plan_cmd::SigmaSourceArg::Sensing),
+        bound_states: a.overrides.bound_states.map(crate::plan_cmd::BoundStatesArg::setting),
     };
     settings
         .planner_settings()
@@ -295,6 +296,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
     .chain(settings.chain_normals.map(|n| format!("chain normals from the {}", crate::plan_cmd::snake(&n))))
     .chain(settings.step_gradient.map(|g| format!("step gradient {}", crate::plan_cmd::snake(&g))))
     .chain(settings.sensing_sigma.then(|| "every pair's σ = the problem's sensing σ".to_string()))
+    .chain(
+        (settings.bound_states == Some(ssdf_plan::BoundStates::Waypoints))
+            .then(|| "bound over the waypoints only (approximate)".to_string()),
+    )
     .collect();
     let header = if overrides.is_empty() {
         header

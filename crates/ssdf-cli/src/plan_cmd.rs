@@ -231,6 +231,31 @@ pub struct PlannerOverrides {
     /// 1 of 18: not the default; docs/RESULTS.md point 4(n)). The same with `--model oracle`.
     #[arg(long, value_enum)]
     pub sigma_source: Option<SigmaSourceArg>,
+    /// Which states the risk bound covers: `checked` (default) = every state `ssdf risk`
+    /// checks, the waypoints and the states between them at 1/32 rad; `waypoints` = the
+    /// waypoints only (the paper's sum; faster, but then the bound is approximate for what
+    /// `ssdf risk` measures). Recorded as `"bound_states"`.
+    #[arg(long, value_enum)]
+    pub bound_states: Option<BoundStatesArg>,
+}
+
+/// `--bound-states` values.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum BoundStatesArg {
+    /// Every state `ssdf risk` checks.
+    Checked,
+    /// The waypoints only (approximate).
+    Waypoints,
+}
+
+impl BoundStatesArg {
+    /// The planner's setting.
+    pub fn setting(self) -> ssdf_plan::BoundStates {
+        match self {
+            BoundStatesArg::Checked => ssdf_plan::BoundStates::Checked,
+            BoundStatesArg::Waypoints => ssdf_plan::BoundStates::Waypoints,
+        }
+    }
 }
 
 /// `--sigma-source` values.
@@ -366,6 +391,10 @@ pub struct PathFile {
     /// Proposed: why each failed attempt stopped, in order (the values of `failure`).
     #[serde(default)]
     pub attempt_failures: Vec<String>,
+    /// Proposed: which states the bound covers: `checked` (every state `ssdf risk` checks) or
+    /// `waypoints` (the waypoints only: approximate; `--bound-states`).
+    #[serde(default)]
+    pub bound_states: Option<String>,
     /// Proposed: the distance model planned with, its folder or `oracle`.
     #[serde(default)]
     pub model: Option<String>,
@@ -408,6 +437,17 @@ impl PlanArgs {
     }
 }
 
+/// `", risk bound B"` for the summary line: a bound above 1 says only that (a probability is at
+/// most 1), and one over the waypoints only says it is approximate.
+fn describe_bound(r: f64, states: Option<&str>) -> String {
+    let approx = if states == Some("waypoints") { " (waypoints only: approximate)" } else { "" };
+    if r >= 1.0 {
+        format!(", risk bound 1 (the sum of its terms is {r:.3}: no information){approx}")
+    } else {
+        format!(", risk bound {r:.4}{approx}")
+    }
+}
+
 pub(crate) fn snake<T: Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|x| x.as_str().map(str::to_string)).unwrap_or_default()
 }
@@ -438,6 +478,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         goal_risk_weight: a.goal_risk_weight.unwrap_or(d.goal_risk_weight),
         candidate_weight: a.overrides.candidate_weight.unwrap_or(d.candidate_weight),
         chain_normals: a.overrides.chain_normals.map_or(d.chain_normals, NormalsArg::setting),
+        bound_states: a.overrides.bound_states.map_or(d.bound_states, BoundStatesArg::setting),
         step_gradient: a.overrides.step_gradient.map_or(d.step_gradient, GradientArg::setting),
         risk_accounting: a.risk_accounting.setting(),
         direction: a.direction.setting(a.model.as_deref() == Some(Path::new("oracle"))),
@@ -499,6 +540,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         failure: None,
         attempts: None,
         attempt_failures: Vec::new(),
+        bound_states: None,
         model: None,
         model_weights_fnv64: None,
         start_bound: None,
@@ -549,6 +591,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         file.risk_certified_by =
             Some(if a.certify == CertifyArg::Exact { "exact_geometry" } else { "model" }.to_string());
         file.chain_normals = Some(snake(&settings.chain_normals));
+        file.bound_states = Some(snake(&settings.bound_states));
         file.step_gradient = Some(snake(&settings.step_gradient));
         file.sigma_source = Some(if settings.pair_sigma == PairSigma::Model { "model" } else { "sensing" }.to_string());
         let problem = SafePlanProblem {
@@ -618,7 +661,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             file.status,
             file.waypoints.len(),
             file.path_length_rad,
-            file.risk_bound.map(|r| format!(", risk bound {r:.4}")).unwrap_or_default(),
+            file.risk_bound.map(|r| describe_bound(r, file.bound_states.as_deref())).unwrap_or_default(),
             file.timings_s["total"]
         );
     }

@@ -161,8 +161,28 @@ pub struct SafePlanSettings {
     /// [`PairSigma::Model`] (the paper) or the problem's own sensing σ.
     #[serde(default)]
     pub pair_sigma: PairSigma,
+    /// Which states of the path the bound covers ([`BoundStates`]).
+    #[serde(default)]
+    pub bound_states: BoundStates,
     /// The CCIK solver's settings.
     pub ccik: CcikSettings,
+}
+
+/// Which states of a path its risk bound covers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundStates {
+    /// Every state `ssdf risk` checks: the waypoints and the states between them at the
+    /// collision checker's resolution ([`ssdf_scene::MOTION_RESOLUTION`], 1/32 rad). Each new
+    /// waypoint settles its segment's states with it, so a step whose segment breaks the budget
+    /// is retried like one whose waypoint does. A bound on the Monte-Carlo risk as `ssdf risk`
+    /// measures it (up to the distance model's own accuracy).
+    #[default]
+    Checked,
+    /// The waypoints only (the paper's Eq. 6: a sum over waypoints): 2–3 × faster, but the states
+    /// between waypoints (0.15 rad apart) are not bounded, so the bound is approximate for
+    /// the path `ssdf risk` measures.
+    Waypoints,
 }
 
 /// Which σ the per-pair tails G((μ_kr − r)/σ_kr) of Prob. 2 and of the path bound use.
@@ -311,6 +331,7 @@ impl Default for SafePlanSettings {
             chain_normals: ChainNormals::Geometry,
             step_gradient: StepGradient::Geometry,
             pair_sigma: PairSigma::Model,
+            bound_states: BoundStates::Checked,
             // A looser duality gap than the solver's own default (1e-7): Alg. 1's objectives are
             // ~10–1000 (pose weights 1000 per m²), so 1e-5 is a relative 1e-6–1e-8, Δq moves
             // by ~1e-4 rad, and the risk of the returned Δq is still evaluated exactly (Boole
@@ -560,7 +581,7 @@ impl<'a> Planner<'a> {
     fn state_bound(&mut self, q: &[f64]) -> f64 {
         let mut poses = self.robot.new_poses();
         self.robot.fk_unchecked(q, &mut poses);
-        let step = self.evaluate(q, &poses);
+        let step = self.evaluate(q, &poses, false);
         match self.s.risk_accounting {
             RiskAccounting::Boole => step.fresh_risk,
             RiskAccounting::Chain | RiskAccounting::ChainPrevious => {
@@ -605,8 +626,12 @@ impl<'a> Planner<'a> {
             .collect()
     }
 
-    fn evaluate(&mut self, q: &[f64], poses: &LinkPoses) -> Step {
-        let reach = self.reach(poses);
+    /// The waypoint's pairs, culled mass, fresh Boole sum and chain events; the pairs' ∂μ/∂q
+    /// and the culling reach of one step ([`Self::reach`]) only `with_gradients` (a CCIK step
+    /// is linearised at this state; a state evaluated only for the bound needs neither).
+    fn evaluate(&mut self, q: &[f64], poses: &LinkPoses, with_gradients: bool) -> Step {
+        // A state evaluated for its bound alone looks no step ahead: culling needs no reach.
+        let reach = if with_gradients { self.reach(poses) } else { vec![0.0; self.cols.len()] };
         let k = self.cols.len();
         let bound = self.s.bound;
         // Each link's bounding sphere in the world: |p − c| − ρ ≤ d(p) is tried first, and the
@@ -742,7 +767,7 @@ impl<'a> Planner<'a> {
                     }
                     kept.push((*si, mask, row));
                 }
-                if s.step_gradient == StepGradient::Geometry {
+                if s.step_gradient == StepGradient::Geometry || !with_gradients {
                     // The network's reverse pass is not needed (`grad_of` keeps which pairs get
                     // a gradient).
                     grad_pairs.clear();
@@ -762,7 +787,7 @@ impl<'a> Planner<'a> {
             let r = self.spheres[*si].1;
             for (j, &m) in mask.iter().enumerate() {
                 if m {
-                    let gp = *it.next().expect("one entry per kept pair");
+                    let gp = it.next().expect("one entry per kept pair").filter(|_| with_gradients);
                     pairs.push(RiskPair {
                         margin_m: e2.mean(*row, j) - r - self.s.model_margin_m,
                         sigma_m: self.s.pair_sigma.of(e2.std(*row, j)),
@@ -1042,25 +1067,49 @@ struct Ledger {
 
 impl Ledger {
     /// Replaces the last waypoint's provisional risk (its step's linearised bound) by its bound
-    /// on a fresh evaluation; false (nothing changed) when that would break the budget.
-    /// With `certified`, `ev` comes from the certifier and the step's linearised bound (the
+    /// on a fresh evaluation (`ev`) plus that of the states between it and the previous waypoint
+    /// (`between`, in path order: the states `ssdf risk` checks on that segment); false (nothing
+    /// changed) when that would break the budget.
+    /// With `certified`, the steps come from the certifier and the step's linearised bound (the
     /// planning model's) does not enter.
-    fn settle(&mut self, ev: &Step, waypoint_risk: &mut [f64], spent: &mut f64, certified: bool) -> bool {
+    fn settle(
+        &mut self,
+        between: &[Step],
+        ev: &Step,
+        waypoint_risk: &mut [f64],
+        spent: &mut f64,
+        certified: bool,
+    ) -> bool {
         let last = waypoint_risk.len() - 1;
-        let (fresh, pending) = match self.mode {
-            RiskAccounting::Boole if certified => (ev.fresh_risk, None),
-            // Alg. 1 as written: the larger of the linearised and the fresh Boole sum.
-            RiskAccounting::Boole => (ev.fresh_risk.max(waypoint_risk[last]), None),
+        let mut chain = None;
+        let fresh = match self.mode {
+            RiskAccounting::Boole => {
+                let segment: f64 = between.iter().map(|b| b.fresh_risk).sum();
+                // Alg. 1 as written: the larger of the linearised and the fresh Boole sum.
+                segment + if certified { ev.fresh_risk } else { ev.fresh_risk.max(waypoint_risk[last]) }
+            }
             RiskAccounting::Chain | RiskAccounting::ChainPrevious => {
-                let (inc, pending) = self.chain.propose(&ev.events);
-                (inc + ev.culled_mass, Some(pending))
+                let mut trial = if between.is_empty() { None } else { Some(self.chain.clone()) };
+                let mut total = 0.0;
+                for b in between {
+                    let t = trial.as_mut().expect("cloned for the states between");
+                    let (inc, pending) = t.propose(&b.events);
+                    t.accept(pending);
+                    total += inc + b.culled_mass;
+                }
+                let (inc, pending) = trial.as_ref().unwrap_or(&self.chain).propose(&ev.events);
+                chain = Some((trial, pending));
+                total + inc + ev.culled_mass
             }
         };
         let new_spent = *spent - waypoint_risk[last] + fresh;
-        if last > 0 && new_spent > self.budget {
+        if last > 0 && (new_spent.is_nan() || new_spent > self.budget) {
             return false;
         }
-        if let Some(pending) = pending {
+        if let Some((trial, pending)) = chain {
+            if let Some(t) = trial {
+                self.chain = t;
+            }
             self.chain.accept(pending);
         }
         *spent = new_spent;
@@ -1262,11 +1311,11 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
     let goal_clearance = planner.clearances(&target_poses);
     // The start's own risk.
     robot.fk_unchecked(&q, &mut poses);
-    let mut cur = planner.evaluate(&q, &poses);
+    let mut cur = planner.evaluate(&q, &poses, true);
     pairs_total += cur.pairs.len();
     match cert_planner.as_mut() {
-        Some(c) => ledger.settle(&c.evaluate(&q, &poses), &mut waypoint_risk, &mut spent, true),
-        None => ledger.settle(&cur, &mut waypoint_risk, &mut spent, false),
+        Some(c) => ledger.settle(&[], &c.evaluate(&q, &poses, false), &mut waypoint_risk, &mut spent, true),
+        None => ledger.settle(&[], &cur, &mut waypoint_risk, &mut spent, false),
     };
     // Backtracking: a step whose new waypoint's fresh bound breaks the budget is retried from
     // the same waypoint with its risk allowance halved, up to MAX_RETRIES times.
@@ -1402,15 +1451,35 @@ fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
         // retried with half the trust box, like one whose new waypoint breaks the budget.
         let accepted = deterministic.motion_valid(robot, &q, &q_new, &mut check_poses) && {
             robot.fk_unchecked(&q_new, &mut poses);
-            let ev = planner.evaluate(&q_new, &poses);
+            let ev = planner.evaluate(&q_new, &poses, true);
             pairs_total += ev.pairs.len();
+            // The states between q and q_new that `ssdf risk` checks (the segment as the
+            // returned path holds it: reversed runs are returned end first), for the bound.
+            let (from, to) = if reverse { (&q_new, &q) } else { (&q, &q_new) };
+            let steps = match settings.bound_states {
+                BoundStates::Checked => ssdf_scene::segment_steps(from, to, ssdf_scene::MOTION_RESOLUTION),
+                BoundStates::Waypoints => 1,
+            };
+            let bounder = cert_planner.as_mut().unwrap_or(&mut planner);
+            let between: Vec<Step> = (1..steps)
+                .map(|i| {
+                    let t = i as f64 / steps as f64;
+                    let s: Vec<f64> = from.iter().zip(to.iter()).map(|(a, b)| a + t * (b - a)).collect();
+                    robot.fk_unchecked(&s, &mut check_poses);
+                    bounder.evaluate(&s, &check_poses, false)
+                })
+                .collect();
+            robot.fk_unchecked(&q_new, &mut poses);
             // Provisional: the step's linearised bound; settled on the fresh evaluation.
             waypoint_risk.push(step_risk + cur.culled_mass);
             spent += step_risk + cur.culled_mass;
             let before = spent - waypoint_risk[waypoint_risk.len() - 1];
             let settled = match cert_planner.as_mut() {
-                Some(c) => ledger.settle(&c.evaluate(&q_new, &poses), &mut waypoint_risk, &mut spent, certified),
-                None => ledger.settle(&ev, &mut waypoint_risk, &mut spent, false),
+                Some(c) => {
+                    let end = c.evaluate(&q_new, &poses, false);
+                    ledger.settle(&between, &end, &mut waypoint_risk, &mut spent, certified)
+                }
+                None => ledger.settle(&between, &ev, &mut waypoint_risk, &mut spent, false),
             };
             if settled {
                 q = q_new;

@@ -19,9 +19,9 @@ pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;
 pub use hierarchical::{
     attempt_settings, candidate_world, densify, endpoint_bounds, plan_safe, plan_safe_candidates, plan_safe_certified,
-    CandidateOptions, CandidatesOutcome, ChainNormals, PairSigma, PlanDirection, RiskAccounting, SafePlanFailure,
-    SafePlanOutcome, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient, ATTEMPT_APPROACH_SCALES,
-    ATTEMPT_RISK_WEIGHT_SCALES, CANDIDATE_INFLATION_DEFAULT, GOAL_STEP_M, GOAL_STEP_RAD,
+    BoundStates, CandidateOptions, CandidatesOutcome, ChainNormals, PairSigma, PlanDirection, RiskAccounting,
+    SafePlanFailure, SafePlanOutcome, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
+    ATTEMPT_APPROACH_SCALES, ATTEMPT_RISK_WEIGHT_SCALES, CANDIDATE_INFLATION_DEFAULT, GOAL_STEP_M, GOAL_STEP_RAD,
 };
 pub use oracle::OracleDistance;
 pub use rrt_connect::{path_length, rrt_connect, simplify, RrtOutcome, RrtSettings, RrtStatus};

@@ -829,3 +829,75 @@ fn start_above_budget_is_reported_before_planning() {
     assert!(multi.start_bound >= start_mc.ci95[0], "start bound {} below its MC risk {start_mc:?}", multi.start_bound);
     assert!(multi.start_bound > s.risk_budget);
 }
+
+/// The bound covers every state `ssdf risk` checks, not only the waypoints. A candidate that is
+/// not densified (spacing π) and steps as long as the trust box allows (π) make each segment
+/// long; a sensed sphere 2 cm from the robot at the middle of the longest segment is seen only
+/// by the states between its waypoints. With [`ssdf_plan::BoundStates::Waypoints`] (the
+/// paper's sum) the bound misses it; with the default, every solved path's Monte-Carlo risk
+/// (independent: every state at the checker's resolution) is within its bound.
+#[test]
+fn bound_covers_the_states_between_waypoints() {
+    let Setup { robot, mut p, cand, oracle, tip, goal_pose, .. } = setup(2, |o| o == "Object1" || o == "Object5");
+    // The candidate segment whose middle state is farthest (tip) from both its ends.
+    let mut poses = robot.new_poses();
+    let mut tip_at = |q: &[f64]| {
+        robot.fk(q, &mut poses).unwrap();
+        poses.world_from_link(tip).translation.vector
+    };
+    let (mut best, mut mid_q) = (0.0, cand[0].clone());
+    for w in cand.windows(2) {
+        let m: Vec<f64> = w[0].iter().zip(&w[1]).map(|(a, b)| 0.5 * (a + b)).collect();
+        let (a, b, c) = (tip_at(&w[0]), tip_at(&w[1]), tip_at(&m));
+        let away = (c - a).norm().min((c - b).norm());
+        if away > best {
+            best = away;
+            mid_q = m;
+        }
+    }
+    assert!(best > 0.1, "the longest segment's middle is only {best} m from its ends");
+    // A sphere (radius 2 cm) 2 cm above the robot's geometry at that middle state.
+    let mut poses = robot.new_poses();
+    robot.fk(&mid_q, &mut poses).unwrap();
+    let base = nalgebra::Point3::from(poses.world_from_link(tip).translation.vector);
+    let gap = |c: &nalgebra::Point3<f64>| {
+        (0..robot.links().len())
+            .filter(|&l| !robot.links()[l].shapes.is_empty())
+            .map(|l| robot.signed_distance(&poses, l, c))
+            .fold(f64::INFINITY, f64::min)
+            - 0.02
+    };
+    let mut c = base;
+    while gap(&c) < 0.02 {
+        c.z += 0.002;
+    }
+    p.sensed_spheres.push(ssdf_scene::SensedSphere { centre: c.coords.into(), radius_m: 0.02, object: "mid".into() });
+    let spheres = p.sphere_list();
+    let plan = |bound_states| {
+        let s = SafePlanSettings {
+            risk_accounting: ssdf_plan::RiskAccounting::Chain,
+            waypoint_spacing_rad: std::f64::consts::PI,
+            trust_region: std::f64::consts::PI,
+            bound_states,
+            ..Default::default()
+        };
+        plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s)
+    };
+    let waypoints = plan(ssdf_plan::BoundStates::Waypoints);
+    let mc_w = mc(&robot, &p, &waypoints.path, 20_000);
+    let checked = plan(ssdf_plan::BoundStates::Checked);
+    let mc_c = mc(&robot, &p, &checked.path, 20_000);
+    eprintln!(
+        "waypoints only: {:?}, bound {:.4}, MC {:.4} {:?}; checked states: {:?}, bound {:.4}, MC {:.4} {:?}",
+        waypoints.status,
+        waypoints.risk_bound,
+        mc_w.risk,
+        mc_w.ci95,
+        checked.status,
+        checked.risk_bound,
+        mc_c.risk,
+        mc_c.ci95
+    );
+    assert!(mc_w.ci95[0] > waypoints.risk_bound, "setup: the waypoints-only bound should miss the sphere");
+    assert!(mc_c.ci95[0] <= checked.risk_bound, "MC {mc_c:?} above the bound {}", checked.risk_bound);
+}
