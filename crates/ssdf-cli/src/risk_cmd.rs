@@ -20,7 +20,8 @@ use crate::scene_cmd::load_problem;
 /// states `ssdf plan` checks. The noise-free obstacles and self-collision are deterministic (a
 /// path touching them has risk 1). `ssdf plan`'s risk bound is a bound on this same quantity:
 /// the same robot (every link: the network's links from the model, the others from their exact
-/// geometry), the same obstacles; its per-waypoint terms are evaluated at the waypoints.
+/// geometry), the same states (with `--bound-states checked`, its default; `waypoints` bounds
+/// the waypoints only and says so), the same obstacles and noise.
 ///
 /// Example: ssdf risk --problem p.json --path path.json --samples 20000 --json
 #[derive(Args)]
