@@ -403,7 +403,9 @@ fn parse_pcd(bytes: &[u8], context: &str, push: &mut impl FnMut(f64, f64, f64)) 
     }
     let npoints = match (points, width, height) {
         (Some(p), _, _) => p,
-        (None, Some(w), h) => w * h.unwrap_or(1),
+        (None, Some(w), h) => {
+            w.checked_mul(h.unwrap_or(1)).ok_or_else(|| parse_err(context, "WIDTH × HEIGHT overflows"))?
+        }
         _ => return Err(parse_err(context, "the header gives neither POINTS nor WIDTH")),
     };
     let mut scalars = Vec::with_capacity(n);
@@ -426,10 +428,17 @@ fn parse_pcd(bytes: &[u8], context: &str, push: &mut impl FnMut(f64, f64, f64)) 
     // Position of each field's first value in a record, in values (ascii) and bytes (binary).
     let mut value_at = Vec::with_capacity(n);
     let mut byte_at = Vec::with_capacity(n);
-    let (mut v, mut b) = (0, 0);
+    let (mut v, mut b) = (0usize, 0usize);
     for i in 0..n {
         value_at.push(v);
         byte_at.push(b);
+        // A record of more than 2^20 values is no point cloud (and its size must not overflow).
+        if counts[i] == 0 || counts[i] > 1 << 20 {
+            return Err(parse_err(
+                context,
+                format!("field '{}': COUNT {} must be in [1, 1048576]", fields[i], counts[i]),
+            ));
+        }
         v += counts[i];
         b += counts[i] * sizes[i];
     }
@@ -821,6 +830,31 @@ mod tests {
         }
         let e = parse_cloud(&binary_ply(true, 3), CloudFormat::Ply, "cut.ply").unwrap_err().to_string();
         assert!(e.contains("cut.ply") && e.contains("truncated") && e.contains("record 2"), "{e}");
+    }
+
+    /// Found by `tests/fuzz_parsers.rs` (ssdf-cli): a COUNT of 2⁶⁴ − 1 wrapped the record size
+    /// and read out of bounds; WIDTH × HEIGHT could overflow the same way.
+    #[test]
+    fn pcd_counts_and_sizes_that_overflow_are_errors() {
+        let head = |count: &str, wh: &str| {
+            let mut b =
+                format!("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT {count}\n{wh}\nDATA binary\n")
+                    .into_bytes();
+            b.extend_from_slice(&[0u8; 48]);
+            b
+        };
+        for (count, wh) in [
+            ("1 18446744073709551615 1", "WIDTH 4\nHEIGHT 1"),
+            ("1 0 1", "WIDTH 4\nHEIGHT 1"),
+            ("1 1 1", "WIDTH 18446744073709551615\nHEIGHT 3"),
+        ] {
+            let e = parse_cloud(&head(count, wh), CloudFormat::Pcd, "c.pcd").unwrap_err().to_string();
+            assert!(e.contains("c.pcd"), "{e}");
+        }
+        assert_eq!(
+            parse_cloud(&head("1 1 1", "WIDTH 4\nHEIGHT 1"), CloudFormat::Pcd, "c.pcd").unwrap().points.len(),
+            4
+        );
     }
 
     #[test]

@@ -454,6 +454,9 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
     GenerateOutcome::Failed { tries: settings.max_tries, last_reason }
 }
 
+/// Most sensed spheres [`from_mbm`] makes for one object.
+pub const MAX_SENSED_SPHERES: usize = 50_000;
+
 /// Builds a problem from MotionBenchMaker files: objects whose id starts with `table` and the
 /// grasp target `Can1` are noise-free (as in the generator, see
 /// [`GeneratorSettings::target_sensed`]); all others are sensed (sphere-covered, centres
@@ -470,6 +473,22 @@ pub fn from_mbm(
     let (start, goal) = crate::mbm::read_request(request, robot)?;
     let (noise_free, sensed): (Vec<Obstacle>, Vec<Obstacle>) =
         objects.into_iter().partition(|o| o.name.starts_with("table") || o.name == "Can1");
+    // A covering places at least ~310 spheres per m² of surface (4 cm spheres): refuse a sensed
+    // object that would need more than MAX_SENSED_SPHERES, before covering it.
+    for o in &sensed {
+        let estimate = o.shape.area() * 310.0;
+        if estimate.is_nan() || estimate > MAX_SENSED_SPHERES as f64 {
+            return Err(crate::error::field_err(
+                &scene.display().to_string(),
+                &format!("object '{}'", o.name),
+                format!(
+                    "a sensed object of {:.1} m² would need about {estimate:.0} spheres (at most {MAX_SENSED_SPHERES} \
+                     are made): split it, or make it noise-free (an id starting with `table`)",
+                    o.shape.area()
+                ),
+            ));
+        }
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let spheres = sense(&sensed, covering, sigma_m, &mut rng);
     let goal_pose = robot.tip_link().map(|tip| {

@@ -30,7 +30,21 @@ struct CollisionObject {
     primitive_poses: Vec<YamlPose>,
     #[serde(default)]
     pose: Option<YamlPose>,
+    #[serde(default)]
+    header: Option<Header>,
+    /// Meshes are not imported: an object that has any is refused, never dropped.
+    #[serde(default)]
+    meshes: Vec<serde_yaml::Value>,
 }
+
+#[derive(Deserialize)]
+struct Header {
+    #[serde(default)]
+    frame_id: String,
+}
+
+/// The frames an object's pose may be given in: the robot's base (the problem's frame).
+const BASE_FRAMES: [&str; 3] = ["", "base_link", "/base_link"];
 
 #[derive(Deserialize)]
 struct SolidPrimitive {
@@ -54,6 +68,26 @@ pub fn read_scene(path: &Path) -> Result<Vec<Obstacle>, SceneError> {
         serde_yaml::from_str(&text).map_err(|e| SceneError::Parse { path: p.clone(), message: e.to_string() })?;
     let mut out = Vec::new();
     for o in scene.world.collision_objects {
+        let ctx = format!("{p}: object '{}'", o.id);
+        if !o.meshes.is_empty() {
+            return Err(field_err(
+                &ctx,
+                "meshes",
+                format!(
+                    "{} mesh(es): meshes are not imported (primitives only); replace them by primitives",
+                    o.meshes.len()
+                ),
+            ));
+        }
+        if let Some(h) = &o.header {
+            if !BASE_FRAMES.contains(&h.frame_id.as_str()) {
+                return Err(field_err(
+                    &ctx,
+                    "header.frame_id",
+                    format!("'{}': only poses in the robot's base frame (base_link) are imported", h.frame_id),
+                ));
+            }
+        }
         if o.primitives.len() != o.primitive_poses.len() {
             return Err(field_err(
                 &format!("{p}: object '{}'", o.id),

@@ -6,6 +6,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{field_err, SceneError};
 
+/// Largest |coordinate| of an obstacle's position (m).
+pub const MAX_POSITION_M: f64 = 1e6;
+/// Largest size (full side, radius or height) of a primitive (m): a scene this large is not a
+/// robot's workspace.
+pub const MAX_PRIMITIVE_SIZE_M: f64 = 1000.0;
+
 /// A pose: position (m) and orientation quaternion [x, y, z, w] (MoveIt order).
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Pose {
@@ -39,8 +45,12 @@ impl Pose {
 
     /// Checks finiteness and a non-zero quaternion.
     pub fn validate(&self, context: &str) -> Result<(), SceneError> {
-        if !self.position.iter().all(|v| v.is_finite()) {
-            return Err(field_err(context, "position", format!("{:?} is not finite", self.position)));
+        if !self.position.iter().all(|v| v.is_finite() && v.abs() <= MAX_POSITION_M) {
+            return Err(field_err(
+                context,
+                "position",
+                format!("{:?} must be finite and within ±{MAX_POSITION_M:e} m", self.position),
+            ));
         }
         let n: f64 = self.orientation_xyzw.iter().map(|v| v * v).sum::<f64>().sqrt();
         if !n.is_finite() || n < 1e-9 {
@@ -82,10 +92,10 @@ impl Primitive {
     /// Checks that every dimension is positive and finite.
     pub fn validate(&self, context: &str) -> Result<(), SceneError> {
         let pos = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
+            if v.is_finite() && v > 0.0 && v <= MAX_PRIMITIVE_SIZE_M {
                 Ok(())
             } else {
-                Err(field_err(context, name, format!("must be a positive finite length, got {v}")))
+                Err(field_err(context, name, format!("must be a length in (0, {MAX_PRIMITIVE_SIZE_M}] m, got {v}")))
             }
         };
         match *self {

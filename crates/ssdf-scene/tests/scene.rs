@@ -248,3 +248,43 @@ fn motionbenchmaker_problems_load() {
     let _ = Point3::<f64>::origin();
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+/// MoveIt scene objects are imported or refused, never dropped: a mesh object, a pose in
+/// another frame and a sensed object too large to cover are refused by name; a 1e300 m box is
+/// refused as a size (it once hung the covering).
+#[test]
+fn motionbenchmaker_objects_are_imported_or_refused_never_dropped() {
+    let dir = std::env::temp_dir().join(format!("ssdf-scene-mbm-refuse-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let request = dir.join("request.yaml");
+    std::fs::write(
+        &request,
+        "start_state:\n  joint_state:\n    name: [torso_lift_joint, shoulder_pan_joint, shoulder_lift_joint, upperarm_roll_joint, elbow_flex_joint, forearm_roll_joint, wrist_flex_joint, wrist_roll_joint]\n    position: [0.1, 1.32, 1.4, -0.2, 1.72, 0, 1.66, 0]\ngoal_constraints:\n  - joint_constraints:\n      - {joint_name: torso_lift_joint, position: 0.2}\n      - {joint_name: shoulder_pan_joint, position: 0.1}\n      - {joint_name: shoulder_lift_joint, position: 0.2}\n      - {joint_name: upperarm_roll_joint, position: 0.0}\n      - {joint_name: elbow_flex_joint, position: 1.0}\n      - {joint_name: forearm_roll_joint, position: 0.0}\n      - {joint_name: wrist_flex_joint, position: 0.5}\n      - {joint_name: wrist_roll_joint, position: 0.0}\n",
+    )
+    .unwrap();
+    let object = |extra: &str, dims: &str| {
+        format!(
+            "world:\n  collision_objects:\n    - id: Thing\n{extra}      primitives:\n        - type: box\n          dimensions: {dims}\n      primitive_poses:\n        - position: [0.8, 0, 0.8]\n          orientation: [0, 0, 0, 1]\n"
+        )
+    };
+    let robot = RobotModel::fetch();
+    let covering = ssdf_scene::CoveringSettings::default();
+    let run = |text: String| {
+        let scene = dir.join("scene.yaml");
+        std::fs::write(&scene, text).unwrap();
+        ssdf_scene::from_mbm(&robot, &scene, &request, 0.02, &covering, 0)
+    };
+    let ok = run(object("      header:\n        frame_id: base_link\n", "[0.1, 0.1, 0.1]")).unwrap();
+    assert!(!ok.sensed_spheres.is_empty());
+    for (extra, dims, needle) in [
+        ("      meshes:\n        - {vertices: [[0, 0, 0]]}\n", "[0.1, 0.1, 0.1]", "meshes"),
+        ("      header:\n        frame_id: odom\n", "[0.1, 0.1, 0.1]", "frame_id"),
+        ("", "[10, 10, 10]", "spheres"),
+        ("", "[1e300, 1, 1]", "size_m"),
+    ] {
+        let e = run(object(extra, dims)).unwrap_err().to_string();
+        assert!(e.contains("Thing") || e.contains(needle), "{e}");
+        assert!(e.contains(needle), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
