@@ -1,7 +1,9 @@
 //! Criterion benchmarks: FK, a state check of free states (the candidates' world, spheres × 1.4)
 //! and of random states against ~700 (a generated problem) and 1000 spheres with the broad phase
 //! (clearance fields, grid) vs the brute-force reference, and IK on the 50 generated goals
-//! (success rate and time, printed once). Seeds are fixed and printed.
+//! (success rate and time, printed once); a world of 10⁵ sensed spheres spread over 100 m (the
+//! collision grid must stay bounded: build time, resident memory, state check against the
+//! generated problem's world). Seeds are fixed and printed.
 //!
 //! Run: `cargo bench -p ssdf-scene --bench scene`
 #![allow(missing_docs)]
@@ -92,6 +94,34 @@ fn bench(c: &mut Criterion) {
         });
     }
 
+    // 10⁵ sensed spheres spread uniformly over a 100 m cube around the robot, plus the
+    // generated problem's: memory and time must stay bounded.
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut spread = p.sphere_list();
+    spread.extend((0..100_000).map(|_| {
+        (
+            [rng.gen_range(-50.0..50.0), rng.gen_range(-50.0..50.0), rng.gen_range(-50.0..50.0)],
+            rng.gen_range(0.01..0.04),
+        )
+    }));
+    let rss_before = resident_mib();
+    let t0 = Instant::now();
+    let world_spread = CollisionWorld::new(&p.noise_free, &spread, 0.0);
+    let build_s = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "world of {} spheres over 100 m (seed 3): built in {build_s:.2} s, resident memory +{:.0} MiB",
+        world_spread.sphere_count(),
+        resident_mib() - rss_before
+    );
+    c.bench_function("state_check_1e5_spheres_over_100m_grid", |b| {
+        b.iter(|| {
+            i = (i + 1) % configs.len();
+            robot.fk_unchecked(&configs[i], &mut poses);
+            black_box(world_spread.state_valid(&robot, &poses))
+        })
+    });
+    drop(world_spread);
+
     // IK on the 50 generated goals (targets from seeds 0..49), collision-checked.
     let settings = GeneratorSettings::default();
     let tip = robot.tip_link().unwrap();
@@ -115,6 +145,15 @@ fn bench(c: &mut Criterion) {
         1e3 * times[times.len() - 1],
         total_s
     );
+}
+
+/// The process's resident memory (MiB, Linux `/proc/self/status`; 0 elsewhere).
+fn resident_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmRSS:")).map(str::to_string))
+        .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<f64>().ok()))
+        .map_or(0.0, |kb| kb / 1024.0)
 }
 
 criterion_group! {
