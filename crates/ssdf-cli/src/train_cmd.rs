@@ -132,6 +132,20 @@ pub fn run(a: TrainArgs) -> Result<()> {
             bar.set_position(done as u64);
             bar.set_message(format!("{loss:.4}"));
         });
+        if !(r.train_loss.is_finite() && r.val_loss.is_finite()) {
+            bar.finish_and_clear();
+            let kept = if trainer.epochs_done() > 1 {
+                format!("the last good checkpoint (epoch {}) is kept in {}", trainer.epochs_done() - 1, a.out.display())
+            } else {
+                "nothing was written".to_string()
+            };
+            bail!(
+                "epoch {}: the loss is not finite (train {}, validation {}): training diverged (try a smaller --lr); {kept}",
+                r.epoch,
+                r.train_loss,
+                r.val_loss
+            );
+        }
         trainer.save(&a.out)?;
         plot_loss(&a.out.join("loss.png"), &trainer.history)?;
         let line = format!(

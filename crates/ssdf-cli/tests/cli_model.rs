@@ -30,6 +30,28 @@ fn dataset_train_query_eval_pipeline() {
     let log2: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(m2.join("train_log.json")).unwrap()).unwrap();
     assert!(log2[0]["val_loss"].as_f64().unwrap() < log1[0]["val_loss"].as_f64().unwrap());
+    // A save interrupted between its files (other weights under this config.json): refused on
+    // load and on resume, naming the file, instead of a silent mix of two epochs.
+    let mixed = dir.join("mixed");
+    std::fs::create_dir_all(&mixed).unwrap();
+    for f in ["config.json", "optimizer.safetensors", "train_log.json"] {
+        std::fs::copy(m.join(f), mixed.join(f)).unwrap();
+    }
+    std::fs::copy(m2.join("model.safetensors"), mixed.join("model.safetensors")).unwrap();
+    let pts0 = dir.join("pts0.json");
+    std::fs::write(&pts0, "[[0.6, 0.0, 0.8]]").unwrap();
+    let (mx, p0) = (mixed.to_str().unwrap(), pts0.to_str().unwrap());
+    let q0 = "0.1,1.32,1.4,-0.2,1.72,0,1.66,0";
+    fails_with(&ssdf(&["model", "query", "--model", mx, "--q", q0, "--points", p0]), "does not match config.json");
+    fails_with(&ssdf(&["train", "--data", ds, "--out", mx, "--epochs", "4", "--resume"]), "does not match config.json");
+    // A diverging run (absurd learning rate) stops at the first non-finite loss and writes
+    // nothing.
+    let nan = dir.join("nan");
+    fails_with(
+        &ssdf(&["train", "--data", ds, "--out", nan.to_str().unwrap(), "--epochs", "3", "--lr", "1e30"]),
+        "not finite",
+    );
+    assert!(!nan.join("model.safetensors").exists());
     // The far-field loss weight is recorded in config.json; a non-positive one is refused
     // before anything is written.
     let m3 = dir.join("model3");
@@ -175,7 +197,12 @@ fn dataset_train_query_eval_pipeline() {
         "trained for robot",
     );
     // A NaN in the weights (the first value of the data block, after the 8-byte header length
-    // and the JSON header): refused on load, naming the tensor.
+    // and the JSON header): refused on load, naming the tensor (in a folder without recorded
+    // checkpoint hashes, which would refuse any edited file first).
+    let mut c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(m.join("config.json")).unwrap()).unwrap();
+    c.as_object_mut().unwrap().remove("checkpoint");
+    std::fs::write(m.join("config.json"), c.to_string()).unwrap();
     let mut w = std::fs::read(m.join("model.safetensors")).unwrap();
     let data_at = 8 + u64::from_le_bytes(w[..8].try_into().unwrap()) as usize;
     w[data_at..data_at + 4].copy_from_slice(&f32::NAN.to_le_bytes());

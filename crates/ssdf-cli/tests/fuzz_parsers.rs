@@ -366,7 +366,11 @@ fn model_folders_and_datasets() {
         put(&m, "config.json", b);
         query(&m);
     });
-    put(&m, "config.json", &config);
+    // Without the recorded checkpoint hashes (which refuse any edited weights at once), so the
+    // mutations reach the safetensors reader.
+    let mut c: serde_json::Value = serde_json::from_slice(&config).unwrap();
+    c.as_object_mut().unwrap().remove("checkpoint");
+    put(&m, "config.json", c.to_string().as_bytes());
     fuzz("model-weights", &[weights], |b| {
         put(&m, "model.safetensors", b);
         query(&m);

@@ -209,6 +209,7 @@ impl NeuralSdf {
     /// finite.
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
         let config = read_config(dir)?;
+        config.check_checkpoint_file(dir, "model.safetensors")?;
         let net =
             StochasticSdfNet::load(&dir.join("model.safetensors"), config.joint_names.len(), config.link_names.len())?;
         Ok(Self { net, config, periodic: Vec::new() })

@@ -26,5 +26,5 @@ pub use error::ModelError;
 pub use eval::{evaluate, EvalReport, EvalSettings, LinkEval};
 pub use infer::{shipped_model_dir, DistanceEval, DistanceModel, NeuralSdf, PairGradients, MAX_PLANNING_VAL_MAE_M};
 pub use mlp::{Adam, Cache, Grads, Linear, StochasticSdfNet};
-pub use train::{read_config, EpochReport, LrSchedule, ModelConfig, TrainSettings, Trainer};
+pub use train::{read_config, Checkpoint, EpochReport, LrSchedule, ModelConfig, TrainSettings, Trainer};
 pub use weights::{weights_fnv64, write_atomic};

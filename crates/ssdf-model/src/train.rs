@@ -241,6 +241,43 @@ pub struct ModelConfig {
     pub optimizer_steps: u64,
     /// Last epoch's figures.
     pub last_epoch: Option<EpochReport>,
+    /// The checkpoint this config was written with: the hashes of the weights and optimizer
+    /// files saved before it ([`Trainer::save`] writes `config.json` last). A folder whose
+    /// files do not match (a save interrupted between its files) is refused on load and on
+    /// resume. Absent in folders written before it was recorded (then not checked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint: Option<Checkpoint>,
+}
+
+/// The file hashes a `config.json` was written with ([`ModelConfig::checkpoint`]).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Checkpoint {
+    /// FNV-1a 64 of `model.safetensors`.
+    pub weights_fnv64: String,
+    /// FNV-1a 64 of `optimizer.safetensors`.
+    pub optimizer_fnv64: String,
+}
+
+impl ModelConfig {
+    /// Checks that `dir`'s `file` (`model.safetensors` or `optimizer.safetensors`) is the one
+    /// this config was written with, where it records one.
+    pub fn check_checkpoint_file(&self, dir: &Path, file: &str) -> Result<(), ModelError> {
+        let Some(c) = &self.checkpoint else { return Ok(()) };
+        let expected = if file == "model.safetensors" { &c.weights_fnv64 } else { &c.optimizer_fnv64 };
+        let path = dir.join(file);
+        let found = crate::weights::file_fnv64(&path)?;
+        if &found != expected {
+            return Err(ModelError::Format {
+                path: path.display().to_string(),
+                message: format!(
+                    "does not match config.json (epoch {}: hash {expected}, the file's {found}): a save was \
+                     interrupted between its files; retrain, or resume from a copy of an intact folder",
+                    self.epochs_done
+                ),
+            });
+        }
+        Ok(())
+    }
 }
 
 /// The network's shape, for other tools.
@@ -391,6 +428,7 @@ impl Trainer {
             epochs_done: 0,
             optimizer_steps: 0,
             last_epoch: None,
+            checkpoint: None,
         };
         Self::assemble(ds, net, adam, settings, Vec::new(), config)
     }
@@ -442,6 +480,8 @@ impl Trainer {
                 ),
             });
         }
+        config.check_checkpoint_file(dir, "model.safetensors")?;
+        config.check_checkpoint_file(dir, "optimizer.safetensors")?;
         let net = StochasticSdfNet::load(&dir.join("model.safetensors"), ds.dof(), ds.n_links())?;
         let mut adam = Adam::new(&net, config.training.learning_rate);
         let opt_path = dir.join("optimizer.safetensors");
@@ -664,11 +704,12 @@ impl Trainer {
         report
     }
 
-    /// Writes the model directory: `model.safetensors`, `optimizer.safetensors`, `config.json`,
-    /// `train_log.json` (each atomically).
+    /// Writes the model directory: `model.safetensors`, `optimizer.safetensors`, then
+    /// `config.json` (with both files' hashes, [`ModelConfig::checkpoint`]), then
+    /// `train_log.json`, each atomically.
     pub fn save(&mut self, dir: &Path) -> Result<(), ModelError> {
         std::fs::create_dir_all(dir).map_err(|source| ModelError::Io { path: dir.display().to_string(), source })?;
-        self.net.save(&dir.join("model.safetensors"))?;
+        let weights_fnv64 = self.net.save(&dir.join("model.safetensors"))?;
         let mut opt = Vec::new();
         for (li, (name, shape, _)) in self.net.named_tensors().into_iter().enumerate() {
             let (layer, is_bias) = (li / 2, li % 2 == 1);
@@ -680,7 +721,12 @@ impl Trainer {
             opt.push((format!("m.{name}"), shape.clone(), &m[..]));
             opt.push((format!("v.{name}"), shape, &v[..]));
         }
-        write_atomic(&dir.join("optimizer.safetensors"), &to_safetensors(&opt)?)?;
+        let opt_bytes = to_safetensors(&opt)?;
+        write_atomic(&dir.join("optimizer.safetensors"), &opt_bytes)?;
+        // config.json last: it names the files' hashes, so a save interrupted before it leaves
+        // files that the older config does not match (refused on load), never a silent mix.
+        self.config.checkpoint =
+            Some(Checkpoint { weights_fnv64, optimizer_fnv64: crate::weights::bytes_fnv64(&opt_bytes) });
         self.config.epochs_done = self.history.len();
         self.config.optimizer_steps = self.adam.step;
         self.config.last_epoch = self.history.last().cloned();

@@ -62,10 +62,12 @@ impl StochasticSdfNet {
         out
     }
 
-    /// Writes the weights as safetensors (atomically: temporary file, then rename).
-    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+    /// Writes the weights as safetensors (atomically: temporary file, then rename); returns
+    /// the written bytes' [`bytes_fnv64`].
+    pub fn save(&self, path: &Path) -> Result<String, ModelError> {
         let bytes = to_safetensors(&self.named_tensors())?;
-        write_atomic(path, &bytes)
+        write_atomic(path, &bytes)?;
+        Ok(bytes_fnv64(&bytes))
     }
 
     /// Loads weights for a network with `n_q` joints and `n_links` links; every tensor's
@@ -120,14 +122,23 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ModelError> {
 /// FNV-1a 64-bit hash of a model folder's `model.safetensors` (16 hex digits): which weights a
 /// path was planned with (`ssdf plan` records it in the path file).
 pub fn weights_fnv64(dir: &Path) -> Result<String, ModelError> {
-    let path = dir.join("model.safetensors");
-    let bytes = std::fs::read(&path).map_err(|source| ModelError::Io { path: path.display().to_string(), source })?;
+    file_fnv64(&dir.join("model.safetensors"))
+}
+
+/// FNV-1a 64-bit hash of a file's bytes (16 hex digits).
+pub fn file_fnv64(path: &Path) -> Result<String, ModelError> {
+    let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.display().to_string(), source })?;
+    Ok(bytes_fnv64(&bytes))
+}
+
+/// FNV-1a 64-bit hash of `bytes` (16 hex digits).
+pub fn bytes_fnv64(bytes: &[u8]) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
+    for &b in bytes {
         h ^= u64::from(b);
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
-    Ok(format!("{h:016x}"))
+    format!("{h:016x}")
 }
 
 #[cfg(test)]
