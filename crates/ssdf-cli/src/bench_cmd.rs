@@ -344,7 +344,7 @@ fn read_problem_dir(dir: &std::path::Path, first: usize, count: Option<usize>) -
             let p = Problem::read(f).context("--problems")?;
             if p.robot != ssdf_scene::RobotSpec::fetch() {
                 bail!(
-                    "{}: robot {:?}; `ssdf bench` plans for the built-in Fetch (plan other robots with `ssdf plan`)",
+                    "{}: robot {}; `ssdf bench` plans for the built-in Fetch (plan other robots with `ssdf plan`)",
                     f.display(),
                     p.robot
                 );

@@ -134,8 +134,44 @@ fn main() {
     }
 }
 
+/// `v` with `decimals` decimals, without the sign of a value that rounds to zero ("0.00", not
+/// "-0.00").
+pub fn fixed(v: f64, decimals: usize) -> String {
+    let s = format!("{v:.decimals$}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => s,
+    }
+}
+
+/// `text` with every number written in more than 16 digits (`1e300` printed in full, 2⁶⁴ − 1)
+/// in scientific notation: a message stays one readable line whatever the input's numbers.
+fn shorten_numbers(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut run = String::new();
+    let flush = |run: &mut String, out: &mut String| {
+        let digits = run.chars().filter(char::is_ascii_digit).count();
+        match run.parse::<f64>() {
+            Ok(v) if digits > 16 => out.push_str(&format!("{v:e}")),
+            _ => out.push_str(run),
+        }
+        run.clear();
+    };
+    for c in text.chars() {
+        if c.is_ascii_digit() || (c == '.' && !run.is_empty()) || (c == '-' && run.is_empty()) {
+            run.push(c);
+        } else {
+            flush(&mut run, &mut out);
+            out.push(c);
+        }
+    }
+    flush(&mut run, &mut out);
+    out
+}
+
 /// The error and its causes joined by ": ", leaving out a cause whose text the message already
-/// holds (the library errors print their I/O cause themselves: "FILE: No such file…").
+/// holds (the library errors print their I/O cause themselves: "FILE: No such file…"); long
+/// numbers in scientific notation ([`shorten_numbers`]).
 fn error_message(e: &anyhow::Error) -> String {
     let mut message = String::new();
     for cause in e.chain() {
@@ -148,12 +184,34 @@ fn error_message(e: &anyhow::Error) -> String {
         }
         message.push_str(&text);
     }
-    message
+    shorten_numbers(&message)
 }
 
 #[cfg(test)]
 mod tests {
-    use super::error_message;
+    use super::{error_message, shorten_numbers};
+
+    #[test]
+    fn values_rounding_to_zero_have_no_sign() {
+        assert_eq!(super::fixed(-0.00001, 2), "0.00");
+        assert_eq!(super::fixed(-0.0, 4), "0.0000");
+        assert_eq!(super::fixed(-0.006, 2), "-0.01");
+        assert_eq!(super::fixed(1.25, 1), "1.2");
+    }
+
+    #[test]
+    fn long_numbers_are_shortened() {
+        let long = format!("{}", 1e300);
+        assert!(long.len() > 300);
+        assert_eq!(
+            shorten_numbers(&format!("--risk must be in (0, 1), got {long}")),
+            "--risk must be in (0, 1), got 1e300"
+        );
+        assert_eq!(shorten_numbers("got 18446744073709551615 configs"), "got 1.8446744073709552e19 configs");
+        // Short numbers, names and paths are left as they are.
+        let plain = "p-1.json: field 'sensed_spheres[12].radius_m': must be in (0, 10] m, got -0.5";
+        assert_eq!(shorten_numbers(plain), plain);
+    }
 
     #[test]
     fn causes_are_not_repeated() {

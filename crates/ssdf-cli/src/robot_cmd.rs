@@ -153,7 +153,7 @@ pub fn run(cmd: RobotCommand) -> Result<()> {
                 println!("joints:");
                 for j in &s.joints {
                     let lim = match j.limits {
-                        Some(l) => format!("[{:.4}, {:.4}]", l.lower, l.upper),
+                        Some(l) => format!("[{}, {}]", crate::fixed(l.lower, 4), crate::fixed(l.upper, 4)),
                         None => "-".into(),
                     };
                     let role = if j.held_value.is_none() && !j.in_group {

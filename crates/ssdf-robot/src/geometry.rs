@@ -222,7 +222,7 @@ impl ConvexHull {
             return Err(err(format!("vertex {p} is not finite")));
         }
         let (vertices, triangles) = parry3d_f64::transformation::try_convex_hull(points)
-            .map_err(|e| err(format!("convex hull failed: {e:?}")))?;
+            .map_err(|e| err(format!("convex hull failed: {e}")))?;
         if triangles.len() < 4 {
             return Err(err("mesh is degenerate (flat or too few points): no 3-D convex hull".into()));
         }

@@ -34,6 +34,25 @@ pub enum RobotSpec {
     },
 }
 
+impl std::fmt::Display for RobotSpec {
+    /// `built-in fetch`, or `URDF FILE` (with its package root and group where given).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RobotSpec::Builtin { name } => write!(f, "built-in {name}"),
+            RobotSpec::Urdf { path, package_root, group } => {
+                write!(f, "URDF {}", path.display())?;
+                if let Some(r) = package_root {
+                    write!(f, " (package root {})", r.display())?;
+                }
+                if let Some(g) = group {
+                    write!(f, " (group {})", g.join(", "))?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
 impl RobotSpec {
     /// The built-in Fetch.
     pub fn fetch() -> Self {
