@@ -382,7 +382,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             row.candidate_inflation = used_inflation;
             let approach = (s.approach_m > 0.0)
                 .then(|| ssdf_plan::ApproachSettings { distance_m: s.approach_m, ..Default::default() });
-            let certifier = s.certify_exact.then(|| ssdf_plan::OracleDistance::new(robot.clone(), sigma));
+            let certifier = s.certify_exact.then(|| ssdf_plan::WholeRobotModel::exact_shapes(robot, sigma));
             let problem = SafePlanProblem {
                 robot,
                 model,

@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ssdf_bench::{run_problem, write_outputs, BenchSettings};
 use ssdf_model::{DistanceModel, NeuralSdf};
-use ssdf_plan::OracleDistance;
+use ssdf_plan::WholeRobotModel;
 use ssdf_robot::RobotModel;
 use ssdf_scene::{from_mbm, generate, CoveringSettings, GenerateOutcome, GeneratorSettings, Problem};
 
@@ -144,7 +144,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         if dir.as_os_str() == "oracle" {
             // The generated and MotionBenchMaker sets sense with σ = 2 cm; problem files with
             // another σ get an oracle of their own below.
-            Some(Box::new(OracleDistance::new(robot.clone(), BUILT_IN_SIGMA_M)))
+            Some(Box::new(WholeRobotModel::exact_shapes_owned(robot.clone(), BUILT_IN_SIGMA_M)))
         } else {
             let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
             let m = m.for_robot(&robot)?;
@@ -248,7 +248,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
             }
         };
         let own_oracle: Option<Box<dyn DistanceModel>> = (oracle && problem.sensing.sigma_m() != BUILT_IN_SIGMA_M)
-            .then(|| Box::new(OracleDistance::new(robot.clone(), problem.sensing.sigma_m())) as Box<dyn DistanceModel>);
+            .then(|| {
+                Box::new(WholeRobotModel::exact_shapes_owned(robot.clone(), problem.sensing.sigma_m()))
+                    as Box<dyn DistanceModel>
+            });
         let new = run_problem(&robot, own_oracle.as_deref().or(model.as_deref()), &problem, &settings);
         if !std::io::stderr().is_terminal() {
             // No progress bar without a terminal (logs, CI): one line per problem instead.

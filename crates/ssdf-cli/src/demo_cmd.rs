@@ -96,6 +96,8 @@ fn nearest_margins(
     let mut out = Vec::new();
     let mut e = DistanceEval::default();
     let mut poses = robot.new_poses();
+    // The model's columns: links (the network), or single shapes (the exact geometry).
+    let cols = ssdf_plan::model_columns(robot, model)?;
     for (i, q) in states.iter().enumerate().step_by(step) {
         model.eval_points_no_jacobian(q, &pts, &mut e)?;
         let mut best = (f64::INFINITY, 0.0, 0, 0);
@@ -108,9 +110,8 @@ fn nearest_margins(
             }
         }
         robot.fk_unchecked(q, &mut poses);
-        let link = robot.distance_links()[best.3];
         let s = &p.sensed_spheres[best.2];
-        let truth = robot.signed_distance(&poses, link, &Point3::from(s.centre)) - s.radius_m;
+        let truth = cols[best.3].distance(robot, &poses, &Point3::from(s.centre)) - s.radius_m;
         out.push((i as f64 / (states.len() - 1).max(1) as f64, best.0, best.1, truth));
     }
     Ok(out)
@@ -133,7 +134,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let model_dir = a.model.clone().unwrap_or_else(default_model_dir);
     let model: Box<dyn DistanceModel> = if model_dir.as_os_str() == "oracle" {
         // The generated problems sense with σ = 2 cm.
-        Box::new(ssdf_plan::OracleDistance::new(robot.clone(), 0.02))
+        Box::new(ssdf_plan::WholeRobotModel::exact_shapes_owned(robot.clone(), 0.02))
     } else {
         let m = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
         Box::new(m.for_robot(&robot)?)

@@ -11,8 +11,9 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_plan::{
-    path_length, plan_safe_candidates, rrt_connect, ApproachSettings, CandidateOptions, ChainNormals, OracleDistance,
-    PairSigma, RiskAccounting, RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
+    path_length, plan_safe_candidates, rrt_connect, ApproachSettings, CandidateOptions, ChainNormals, PairSigma,
+    RiskAccounting, RiskBound, RrtSettings, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
+    WholeRobotModel,
 };
 use ssdf_scene::CollisionWorld;
 
@@ -559,7 +560,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     } else {
         let model_dir = a.model.clone().unwrap_or_else(default_model_dir);
         let model: Box<dyn DistanceModel> = if model_dir.as_os_str() == "oracle" {
-            Box::new(OracleDistance::new(robot.clone(), p.sensing.sigma_m()))
+            Box::new(WholeRobotModel::exact_shapes_owned(robot.clone(), p.sensing.sigma_m()))
         } else {
             let m = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
             let m = m.for_robot(&robot)?;
@@ -587,7 +588,7 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
         // The candidate (RRT-Connect to the pre-grasp state, or straight to the goal where no
         // approach is asked for or built) is planned inside.
         let exact = (a.certify == CertifyArg::Exact && model_dir.as_os_str() != "oracle")
-            .then(|| OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
+            .then(|| WholeRobotModel::exact_shapes_owned(robot.clone(), p.sensing.sigma_m()));
         file.risk_certified_by =
             Some(if a.certify == CertifyArg::Exact { "exact_geometry" } else { "model" }.to_string());
         file.chain_normals = Some(snake(&settings.chain_normals));

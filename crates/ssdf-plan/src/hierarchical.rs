@@ -562,7 +562,10 @@ impl<'a> Planner<'a> {
         noise_free: &'a [Obstacle],
         s: &'a SafePlanSettings,
     ) -> Self {
-        let cols = crate::whole_robot::model_columns(robot, model);
+        // Columns by the model's output names; a model that names no links of this robot is
+        // taken as the distance links, in order (the `DistanceModel` contract).
+        let cols = crate::whole_robot::model_columns(robot, model)
+            .unwrap_or_else(|_| robot.distance_links().iter().map(|&l| Column { link: l, shape: None }).collect());
         debug_assert_eq!(cols.len(), model.link_names().len());
         Planner { robot, model, spheres, noise_free, s, cols, model_time: 0.0, model_error: None }
     }

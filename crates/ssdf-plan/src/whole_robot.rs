@@ -17,6 +17,8 @@
 //! base, a sphere 5 mm away between two of its spheres: Q = 0.40, Monte-Carlo 0.45). The planner
 //! adds the residual pairs up with the model's, in the same accounting.
 
+use std::borrow::Cow;
+
 use nalgebra::{Matrix6xX, Point3};
 use ssdf_model::{DistanceEval, DistanceModel, ModelError, PairGradients};
 use ssdf_robot::{LinkPoses, RobotModel};
@@ -59,25 +61,54 @@ pub fn residual_columns(robot: &RobotModel) -> Vec<Column> {
         .collect()
 }
 
-/// The columns of a model over `robot`'s distance links, followed by the residual columns
-/// where the model has more columns than distance links ([`WholeRobotModel`]).
-pub fn model_columns(robot: &RobotModel, model: &dyn DistanceModel) -> Vec<Column> {
-    let mut cols: Vec<Column> = robot.distance_links().iter().map(|&l| Column { link: l, shape: None }).collect();
-    if model.link_names().len() > cols.len() {
-        cols.extend(residual_columns(robot));
+/// The columns of `model`, from its output names: `LINK` is that whole link, `LINK[i]` its
+/// shape i (the names [`WholeRobotModel`] gives its exact columns). A name that is not one of
+/// `robot`'s links is an error.
+pub fn model_columns(robot: &RobotModel, model: &dyn DistanceModel) -> Result<Vec<Column>, ModelError> {
+    model
+        .link_names()
+        .iter()
+        .map(|name| {
+            let (link, shape) = match name.strip_suffix(']').and_then(|n| n.rsplit_once('[')) {
+                Some((link, i)) => (link, i.parse::<usize>().ok()),
+                None => (name.as_str(), None),
+            };
+            let l = robot
+                .link_index(link)
+                .map_err(|e| ModelError::Settings { field: "link_names", message: e.to_string() })?;
+            if shape.is_some_and(|s| s >= robot.links()[l].shapes.len()) {
+                return Err(ModelError::Settings { field: "link_names", message: format!("{name}: no such shape") });
+            }
+            Ok(Column { link: l, shape })
+        })
+        .collect()
+}
+
+/// The column name of `c` ([`model_columns`] reads it back).
+fn column_name(robot: &RobotModel, c: &Column) -> String {
+    match c.shape {
+        Some(s) => format!("{}[{s}]", robot.links()[c.link].name),
+        None => robot.links()[c.link].name.clone(),
     }
-    cols
 }
 
 /// A distance model for the robot's distance links followed by the shapes of its residual links
 /// ([`residual_columns`]) from the exact geometry with a known σ. Column j < K is the inner
 /// model's column j (K = `robot.distance_links().len()`); column K + e is residual shape e.
 pub struct WholeRobotModel<'a> {
-    inner: &'a dyn DistanceModel,
-    robot: &'a RobotModel,
+    /// The model of the first K columns; `None` = every column exact ([`Self::exact_shapes`]).
+    inner: Option<&'a dyn DistanceModel>,
+    robot: Cow<'a, RobotModel>,
     residual: Vec<Column>,
     sigma_m: f64,
     names: Vec<String>,
+}
+
+impl WholeRobotModel<'static> {
+    /// [`WholeRobotModel::exact_shapes`] owning its robot.
+    pub fn exact_shapes_owned(robot: RobotModel, sigma_m: f64) -> Self {
+        Self::exact(Cow::Owned(robot), sigma_m)
+    }
 }
 
 impl<'a> WholeRobotModel<'a> {
@@ -85,22 +116,49 @@ impl<'a> WholeRobotModel<'a> {
     /// links at sensing noise `sigma_m` (m). `None` where the robot has no residual link: the
     /// inner model already covers the whole robot.
     pub fn wrap(robot: &'a RobotModel, inner: &'a dyn DistanceModel, sigma_m: f64) -> Option<Self> {
-        let residual = residual_columns(robot);
+        // The links `inner` already covers (its columns name them): the others are residual.
+        let covered: Vec<usize> = model_columns(robot, inner).ok()?.iter().map(|c| c.link).collect();
+        let residual: Vec<Column> = residual_columns(robot)
+            .into_iter()
+            .chain(
+                robot
+                    .distance_links()
+                    .iter()
+                    .flat_map(|&l| (0..robot.links()[l].shapes.len()).map(move |s| Column { link: l, shape: Some(s) })),
+            )
+            .filter(|c| !covered.contains(&c.link))
+            .collect();
         if residual.is_empty() {
             return None;
         }
         let mut names = inner.link_names().to_vec();
-        names.extend(residual.iter().map(|c| format!("{}[{}]", robot.links()[c.link].name, c.shape.unwrap_or(0))));
-        Some(Self { inner, robot, residual, sigma_m: sigma_m.max(1e-6), names })
+        names.extend(residual.iter().map(|c| column_name(robot, c)));
+        Some(Self { inner: Some(inner), robot: Cow::Borrowed(robot), residual, sigma_m: sigma_m.max(1e-6), names })
     }
 
-    /// The columns: the distance links, then the residual shapes.
+    /// Every shape of every link with collision geometry from the exact geometry at sensing
+    /// noise `sigma_m` (m), one column each: the exact robot as a distance model whose every
+    /// pair's tail is a true upper bound (`ssdf plan --model oracle`, `--certify exact`). A
+    /// link's own distance is not ([`crate::whole_robot`]: concave junctions).
+    pub fn exact_shapes(robot: &'a RobotModel, sigma_m: f64) -> Self {
+        Self::exact(Cow::Borrowed(robot), sigma_m)
+    }
+
+    fn exact(robot: Cow<'a, RobotModel>, sigma_m: f64) -> Self {
+        let residual: Vec<Column> = (0..robot.links().len())
+            .flat_map(|l| (0..robot.links()[l].shapes.len()).map(move |s| Column { link: l, shape: Some(s) }))
+            .collect();
+        let names = residual.iter().map(|c| column_name(&robot, c)).collect();
+        Self { inner: None, robot, residual, sigma_m: sigma_m.max(1e-6), names }
+    }
+
+    /// The columns: the inner model's, then the exact ones.
     pub fn columns(&self) -> Vec<Column> {
-        model_columns(self.robot, self)
+        model_columns(&self.robot, self).expect("the wrapper's own names")
     }
 
     fn k_inner(&self) -> usize {
-        self.robot.distance_links().len()
+        self.inner.map_or(0, |m| m.link_names().len())
     }
 
     /// Exact distances of every point to every residual link (rows × residual).
@@ -110,7 +168,7 @@ impl<'a> WholeRobotModel<'a> {
         let mut out = Vec::with_capacity(points.len() * self.residual.len());
         for p in points {
             let p = Point3::from(*p);
-            out.extend(self.residual.iter().map(|c| c.distance(self.robot, &poses, &p)));
+            out.extend(self.residual.iter().map(|c| c.distance(&self.robot, &poses, &p)));
         }
         out
     }
@@ -124,8 +182,8 @@ impl<'a> WholeRobotModel<'a> {
         jac: &mut Matrix6xX<f64>,
     ) -> (Vec<f64>, [f64; 3]) {
         let p = Point3::from(*point);
-        let dx = spatial_gradient(self.robot, poses, c, &p);
-        let dq = crate::hierarchical::rigid_gradient(self.robot, poses, c.link, &p, Some(&dx), jac)
+        let dx = spatial_gradient(&self.robot, poses, c, &p);
+        let dq = crate::hierarchical::rigid_gradient(&self.robot, poses, c.link, &p, Some(&dx), jac)
             .unwrap_or_else(|| vec![0.0; self.robot.dof()]);
         (dq, dx)
     }
@@ -237,13 +295,15 @@ impl DistanceModel for WholeRobotModel<'_> {
     }
 
     fn dof(&self) -> usize {
-        self.inner.dof()
+        self.robot.dof()
     }
 
     fn eval_points(&self, q: &[f64], points: &[[f64; 3]], out: &mut DistanceEval) -> Result<(), ModelError> {
         self.check(q, points)?;
         let mut inner = DistanceEval::default();
-        self.inner.eval_points(q, points, &mut inner)?;
+        if let Some(m) = self.inner {
+            m.eval_points(q, points, &mut inner)?;
+        }
         self.merge(q, points, &inner, true, out);
         Ok(())
     }
@@ -256,7 +316,9 @@ impl DistanceModel for WholeRobotModel<'_> {
     ) -> Result<(), ModelError> {
         self.check(q, points)?;
         let mut inner = DistanceEval::default();
-        self.inner.eval_points_no_jacobian(q, points, &mut inner)?;
+        if let Some(m) = self.inner {
+            m.eval_points_no_jacobian(q, points, &mut inner)?;
+        }
         self.merge(q, points, &inner, false, out);
         Ok(())
     }
@@ -275,7 +337,9 @@ impl DistanceModel for WholeRobotModel<'_> {
         let inner_pairs: Vec<(usize, usize)> = pairs.iter().copied().filter(|&(_, j)| j < k).collect();
         let mut inner = DistanceEval::default();
         let mut inner_grads = PairGradients::default();
-        self.inner.eval_pair_jacobians(q, points, &inner_pairs, &mut inner, &mut inner_grads)?;
+        if let Some(m) = self.inner {
+            m.eval_pair_jacobians(q, points, &inner_pairs, &mut inner, &mut inner_grads)?;
+        }
         self.merge(q, points, &inner, false, out);
         self.merge_pair_gradients(q, points, pairs, &inner_grads, grads);
         Ok(())
@@ -300,7 +364,12 @@ impl DistanceModel for WholeRobotModel<'_> {
         };
         let mut inner = DistanceEval::default();
         let mut inner_grads = PairGradients::default();
-        self.inner.eval_points_select_pairs(q, points, &mut inner_select, &mut inner, &mut inner_grads)?;
+        match self.inner {
+            Some(m) => m.eval_points_select_pairs(q, points, &mut inner_select, &mut inner, &mut inner_grads)?,
+            None => {
+                inner_select(&DistanceEval::default());
+            }
+        }
         self.check_pairs(&chosen, points.len())?;
         self.merge_pair_gradients(q, points, &chosen, &inner_grads, grads);
         *out = merged;

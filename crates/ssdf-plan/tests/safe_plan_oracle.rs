@@ -901,3 +901,52 @@ fn bound_covers_the_states_between_waypoints() {
     assert!(mc_w.ci95[0] > waypoints.risk_bound, "setup: the waypoints-only bound should miss the sphere");
     assert!(mc_c.ci95[0] <= checked.risk_bound, "MC {mc_c:?} above the bound {}", checked.risk_bound);
 }
+
+/// The exact geometry as a distance model is a bound only shape by shape: a sensed sphere 5 mm
+/// behind the Fetch torso, between two of its spheres (a concave junction of the union), has a
+/// Monte-Carlo risk above the tail of its distance to the torso link (the per-link oracle's
+/// pair), but within the bound of [`ssdf_plan::WholeRobotModel::exact_shapes`] (one pair per
+/// shape), which `--model oracle` and `--certify exact` use.
+#[test]
+fn exact_shapes_bound_a_sphere_at_a_concave_junction() {
+    let Setup { robot, mut p, oracle, tip, goal_pose, .. } = setup(2, |o| o == "Object1" || o == "Object5");
+    let torso = robot.link_index("torso_lift_link").unwrap();
+    let mut poses = robot.new_poses();
+    robot.fk(&p.start, &mut poses).unwrap();
+    // Torso spheres 0 and 1: (−0.1, ∓0.05, 0.15), radius 0.15 (link frame); the sensed sphere
+    // (radius 2 cm) behind their junction, 5 mm from both.
+    let t = (0.175f64.powi(2) - 0.05f64.powi(2)).sqrt();
+    let c = poses.world_from_link(torso) * nalgebra::Point3::new(-0.1 - t, 0.0, 0.15);
+    p.sensed_spheres.push(ssdf_scene::SensedSphere {
+        centre: c.coords.into(),
+        radius_m: 0.02,
+        object: "junction".into(),
+    });
+    let spheres = p.sphere_list();
+    let start_mc = mc(&robot, &p, std::slice::from_ref(&p.start), 20_000);
+    let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
+    let exact = ssdf_plan::WholeRobotModel::exact_shapes(&robot, p.sensing.sigma_m());
+    let bound = |model: &dyn ssdf_model::DistanceModel| {
+        let problem = ssdf_plan::SafePlanProblem {
+            robot: &robot,
+            model,
+            certifier: None,
+            spheres: &spheres,
+            sensing_sigma_m: p.sensing.sigma_m(),
+            noise_free: &p.noise_free,
+            world: &world,
+            start: &p.start,
+            goal: &p.goal,
+            tip,
+            goal_pose: &goal_pose,
+        };
+        ssdf_plan::endpoint_bounds(&problem, &SafePlanSettings::default()).unwrap().0
+    };
+    let (per_link, per_shape) = (bound(&oracle), bound(&exact));
+    eprintln!(
+        "junction: start MC {:.4} {:?}; bound per link {per_link:.4}, per shape {per_shape:.4}",
+        start_mc.risk, start_mc.ci95
+    );
+    assert!(per_link < start_mc.ci95[0], "setup: the per-link tail should miss the junction");
+    assert!(per_shape >= start_mc.ci95[0], "per-shape bound {per_shape} below MC {start_mc:?}");
+}
