@@ -69,6 +69,32 @@ fn setup(seed: u64, keep: impl Fn(&str) -> bool) -> Setup {
     Setup { robot, p: *p, spheres, cand: cand.path, oracle, tip, goal_pose }
 }
 
+/// The planning problem of `p` for [`ssdf_plan::plan_safe_candidates`] and
+/// [`ssdf_plan::endpoint_bounds`]: its sensed spheres, σ, table, endpoints and goal pose.
+fn safe_problem<'a>(
+    robot: &'a RobotModel,
+    model: &'a dyn ssdf_model::DistanceModel,
+    p: &'a ssdf_scene::Problem,
+    spheres: &'a [([f64; 3], f64)],
+    world: &'a CollisionWorld,
+    tip: usize,
+    goal_pose: &'a nalgebra::Isometry3<f64>,
+) -> ssdf_plan::SafePlanProblem<'a> {
+    ssdf_plan::SafePlanProblem {
+        robot,
+        model,
+        certifier: None,
+        spheres,
+        sensing_sigma_m: p.sensing.sigma_m(),
+        noise_free: &p.noise_free,
+        world,
+        start: &p.start,
+        goal: &p.goal,
+        tip,
+        goal_pose,
+    }
+}
+
 /// Monte-Carlo risk of `path` on `p`'s sensed spheres (an estimate independent of the planner).
 fn mc(robot: &RobotModel, p: &ssdf_scene::Problem, path: &[Vec<f64>], samples: usize) -> ssdf_risk::RiskEstimate {
     let s = RiskSettings { samples, ..Default::default() };
@@ -171,19 +197,7 @@ fn approach_candidate_reaches_a_grasp_between_objects() {
     let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
     let rrt = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
     let approach = ssdf_plan::ApproachSettings::default();
-    let problem = ssdf_plan::SafePlanProblem {
-        robot: &robot,
-        model: &oracle,
-        certifier: None,
-        spheres: &spheres,
-        sensing_sigma_m: p.sensing.sigma_m(),
-        noise_free: &p.noise_free,
-        world: &world,
-        start: &p.start,
-        goal: &p.goal,
-        tip,
-        goal_pose: &goal_pose,
-    };
+    let problem = safe_problem(&robot, &oracle, &p, &spheres, &world, tip, &goal_pose);
     let options = ssdf_plan::CandidateOptions {
         first: Some(&cand),
         seed: 0,
@@ -642,19 +656,7 @@ fn concurrent_attempts_equal_sequential_ones() {
         );
         let rrt = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
         let approach = ssdf_plan::ApproachSettings::default();
-        let problem = ssdf_plan::SafePlanProblem {
-            robot: &robot,
-            model: &oracle,
-            certifier: None,
-            spheres: &spheres,
-            sensing_sigma_m: p.sensing.sigma_m(),
-            noise_free: &p.noise_free,
-            world: &world,
-            start: &p.start,
-            goal: &p.goal,
-            tip,
-            goal_pose: &goal_pose,
-        };
+        let problem = safe_problem(&robot, &oracle, &p, &spheres, &world, tip, &goal_pose);
         let attempts = 6;
         let options = ssdf_plan::CandidateOptions {
             first: None,
@@ -806,19 +808,7 @@ fn start_above_budget_is_reported_before_planning() {
     assert!(start_mc.ci95[0] > 0.1, "{start_mc:?}");
     let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
     let rrt = RrtSettings { time_limit_s: f64::INFINITY, ..Default::default() };
-    let problem = ssdf_plan::SafePlanProblem {
-        robot: &robot,
-        model: &oracle,
-        certifier: None,
-        spheres: &spheres,
-        sensing_sigma_m: p.sensing.sigma_m(),
-        noise_free: &p.noise_free,
-        world: &world,
-        start: &p.start,
-        goal: &p.goal,
-        tip,
-        goal_pose: &goal_pose,
-    };
+    let problem = safe_problem(&robot, &oracle, &p, &spheres, &world, tip, &goal_pose);
     let options =
         ssdf_plan::CandidateOptions { first: Some(&cand), seed: 0, max_attempts: 6, rrt: &rrt, approach: None };
     let s = SafePlanSettings { risk_accounting: ssdf_plan::RiskAccounting::Chain, ..Default::default() };
@@ -927,19 +917,7 @@ fn exact_shapes_bound_a_sphere_at_a_concave_junction() {
     let world = CollisionWorld::new(&p.noise_free, &spheres, 0.0);
     let exact = ssdf_plan::WholeRobotModel::exact_shapes(&robot, p.sensing.sigma_m());
     let bound = |model: &dyn ssdf_model::DistanceModel| {
-        let problem = ssdf_plan::SafePlanProblem {
-            robot: &robot,
-            model,
-            certifier: None,
-            spheres: &spheres,
-            sensing_sigma_m: p.sensing.sigma_m(),
-            noise_free: &p.noise_free,
-            world: &world,
-            start: &p.start,
-            goal: &p.goal,
-            tip,
-            goal_pose: &goal_pose,
-        };
+        let problem = safe_problem(&robot, model, &p, &spheres, &world, tip, &goal_pose);
         ssdf_plan::endpoint_bounds(&problem, &SafePlanSettings::default()).unwrap().0
     };
     let (per_link, per_shape) = (bound(&oracle), bound(&exact));
