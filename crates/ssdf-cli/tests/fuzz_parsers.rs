@@ -1,8 +1,10 @@
 //! Seeded mutation fuzzing of every parser and problem builder: valid examples (made here)
 //! mutated byte-wise and number-wise (flips, cuts, repeats, extreme values such as 1e300, −1,
 //! NaN, 2⁶⁴ − 1), each parsed in-process. Every input must give `Ok` or a clean `Err` — never
-//! a panic — within a time cap per input. A crash input is written to
-//! `target/fuzz-crashes/` (to become a regression test) and fails the test.
+//! a panic — within a time cap per input and a memory cap on the whole test process (its
+//! address space, Linux: an input that asks for more fails its allocation and aborts the test
+//! instead of eating the machine). A crash input is written to `target/fuzz-crashes/` (to
+//! become a regression test) and fails the test.
 //!
 //! Budget: `SSDF_FUZZ_CASES` inputs per target (default 150, what CI runs); a longer run:
 //! `SSDF_FUZZ_CASES=20000 cargo test --release -p ssdf-cli --test fuzz_parsers`.
@@ -18,6 +20,24 @@ use common::ssdf;
 
 /// Largest time one input may take (s), in a release build.
 const TIME_CAP: Duration = Duration::from_secs(20);
+
+/// The test process's address-space cap (bytes).
+const MEMORY_CAP: u64 = 8 << 30;
+
+/// Caps this process's address space at [`MEMORY_CAP`] (Linux; the `ssdf` children inherit it).
+#[allow(unsafe_code)]
+fn cap_memory() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        #[cfg(target_os = "linux")]
+        {
+            let limit = libc::rlimit { rlim_cur: MEMORY_CAP as libc::rlim_t, rlim_max: MEMORY_CAP as libc::rlim_t };
+            // SAFETY: `setrlimit` reads the initialised struct behind a valid pointer.
+            let rc = unsafe { libc::setrlimit(libc::RLIMIT_AS, &limit) };
+            assert_eq!(rc, 0, "setrlimit(RLIMIT_AS) failed");
+        }
+    });
+}
 
 fn cases() -> usize {
     std::env::var("SSDF_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(150)
@@ -73,6 +93,7 @@ fn mutate(seed: &[u8], rng: &mut ChaCha8Rng) -> Vec<u8> {
 
 /// Runs `parse` on `cases()` mutations of each seed: no panic, each within [`TIME_CAP`].
 fn fuzz(target: &str, seeds: &[Vec<u8>], parse: impl Fn(&[u8])) {
+    cap_memory();
     let mut rng = ChaCha8Rng::seed_from_u64(0x5eed ^ target.len() as u64);
     let (mut ok_inputs, n) = (0usize, cases());
     for i in 0..n {
@@ -137,6 +158,7 @@ fn path_files_given_to_risk() {
     common::ok(&ssdf(&["scene", "generate", "--seed", "2", "--out", ps]));
     common::ok(&ssdf(&["plan", "--problem", ps, "--method", "inflated", "--out", paths]));
     let seed = std::fs::read(&path).unwrap();
+    cap_memory();
     // A subprocess per input: fewer cases.
     let n = (cases() / 10).max(10);
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -381,4 +403,14 @@ fn model_folders_and_datasets() {
         let _ = ssdf_model::Dataset::read(&f);
     });
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The memory cap holds: under it, asking for twice its size fails (instead of succeeding on a
+/// machine with that much memory, or swapping).
+#[test]
+#[cfg(target_os = "linux")]
+fn the_memory_cap_holds() {
+    cap_memory();
+    let mut v: Vec<u8> = Vec::new();
+    assert!(v.try_reserve_exact(2 * MEMORY_CAP as usize).is_err());
 }
