@@ -138,3 +138,20 @@ fn a_solved_baseline_path_is_valid_at_every_checked_state() {
     assert_eq!(v["deterministic_collision"], false, "{v}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A figure written into a folder that does not exist: the folder's own error, not the image
+/// encoder's debug text (`ImageError(IoError(Os { … }))`), and no temporary file left.
+#[test]
+fn a_figure_into_a_missing_folder_names_it() {
+    let dir = temp_dir("render");
+    let p = dir.join("p.json");
+    ok(&ssdf(&["scene", "generate", "--seed", "3", "--out", p.to_str().unwrap()]));
+    let png = dir.join("missing").join("x.png");
+    let out = ssdf(&["scene", "render", p.to_str().unwrap(), "--out", png.to_str().unwrap()]);
+    fails_with(&out, "No such file or directory");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("ImageError") && !err.contains("Os {"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
+    assert_eq!(left.len(), 1, "{left:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -96,6 +96,15 @@ fn bounds(p: &Panel) -> Option<((f64, f64), (f64, f64))> {
     Some(((x0, x1), (y0 - pad, y1 + pad)))
 }
 
+/// A temporary file beside `path` of this writer alone (process and call): concurrent writers
+/// of one PNG never share it.
+fn unique_temp(path: &Path) -> std::path::PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    path.with_file_name(format!(".{name}.{}.{}.partial.png", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed)))
+}
+
 /// Draws panels in a grid of `cols` columns into a PNG of `width × height` pixels.
 pub fn plot_panels(path: &Path, panels: &[Panel], cols: usize, width: u32, height: u32) -> Result<(), VizError> {
     register_font();
@@ -104,8 +113,10 @@ pub fn plot_panels(path: &Path, panels: &[Panel], cols: usize, width: u32, heigh
     if panels.is_empty() || panels.iter().all(|x| bounds(x).is_none()) {
         return Err(VizError::Empty(p.clone()));
     }
-    let tmp = path.with_extension("partial.png");
-    {
+    let tmp = unique_temp(path);
+    // The output folder must be writable: its own error (not the image encoder's) names it.
+    std::fs::File::create(&tmp).map_err(|e| err(e.to_string()))?;
+    let drawn = (|| -> Result<(), VizError> {
         let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         let cols = cols.max(1);
@@ -152,8 +163,13 @@ pub fn plot_panels(path: &Path, panels: &[Panel], cols: usize, width: u32, heigh
                 .map_err(|e| err(e.to_string()))?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
+        Ok(())
+    })();
+    let result = drawn.and_then(|()| std::fs::rename(&tmp, path).map_err(|e| err(e.to_string())));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+    result
 }
 
 #[cfg(test)]
@@ -236,8 +252,10 @@ pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Resul
     if views.is_empty() {
         return Err(VizError::Empty(p.clone()));
     }
-    let tmp = path.with_extension("partial.png");
-    {
+    let tmp = unique_temp(path);
+    // The output folder must be writable: its own error (not the image encoder's) names it.
+    std::fs::File::create(&tmp).map_err(|e| err(e.to_string()))?;
+    let drawn = (|| -> Result<(), VizError> {
         let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         let areas = root.split_evenly((1, views.len()));
@@ -339,6 +357,11 @@ pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Resul
                 .map_err(|e| err(e.to_string()))?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
+        Ok(())
+    })();
+    let result = drawn.and_then(|()| std::fs::rename(&tmp, path).map_err(|e| err(e.to_string())));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+    result
 }
