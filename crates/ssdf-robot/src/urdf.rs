@@ -20,6 +20,17 @@ pub struct UrdfOptions {
     pub package_root: Option<PathBuf>,
 }
 
+/// The XML reader's message without its debug dump of the event it stopped at (`&XmlEvent::…`).
+fn readable_xml_error(message: &str) -> String {
+    match message.find("XmlEvent") {
+        Some(at) => {
+            let head = message[..at].trim_end_matches(['&', ' ', ':', '(', '`']);
+            format!("{head}: unexpected XML content")
+        }
+        None => message.to_string(),
+    }
+}
+
 /// Converts a URDF pose (xyz, rpy with R = Rz(yaw)·Ry(pitch)·Rx(roll)) to an isometry.
 pub(crate) fn pose(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
     Isometry3::from_parts(
@@ -41,8 +52,10 @@ impl RobotModel {
 
     /// Loads URDF text; `source_name` names it in errors and `dir` resolves relative mesh paths.
     pub fn from_urdf_str(text: &str, source_name: &str, dir: &Path, options: &UrdfOptions) -> Result<Self, RobotError> {
-        let robot = urdf_rs::read_from_string(text)
-            .map_err(|e| RobotError::Urdf { path: source_name.to_string(), message: e.to_string() })?;
+        let robot = urdf_rs::read_from_string(text).map_err(|e| RobotError::Urdf {
+            path: source_name.to_string(),
+            message: readable_xml_error(&e.to_string()),
+        })?;
         let mut hulls: HashMap<(PathBuf, [u64; 3]), Arc<ConvexHull>> = HashMap::new();
         let mut links = Vec::with_capacity(robot.links.len());
         for l in &robot.links {
@@ -211,5 +224,15 @@ fn read_mesh_vertices(path: &Path) -> Result<Vec<Point3<f64>>, RobotError> {
             path: path.display().to_string(),
             message: format!("unsupported mesh format '.{ext}' for collision (STL and OBJ are supported)"),
         }),
+    }
+}
+
+#[cfg(test)]
+mod message_tests {
+    #[test]
+    fn xml_event_dumps_are_left_out() {
+        let m = super::readable_xml_error("Unexpected event: &XmlEvent::Characters(\"x\") at 3:4");
+        assert_eq!(m, "Unexpected event: unexpected XML content");
+        assert_eq!(super::readable_xml_error("No elements found"), "No elements found");
     }
 }
