@@ -134,6 +134,15 @@ fn main() {
     }
 }
 
+/// Refuses an output file path that is an existing folder, before any work (`flag` names the
+/// option).
+pub fn check_out_file(flag: &str, path: &std::path::Path) -> anyhow::Result<()> {
+    if path.is_dir() {
+        anyhow::bail!("{flag} {}: is a folder; give a file name", path.display());
+    }
+    Ok(())
+}
+
 /// `v` with `decimals` decimals, without the sign of a value that rounds to zero ("0.00", not
 /// "-0.00").
 pub fn fixed(v: f64, decimals: usize) -> String {

@@ -463,6 +463,7 @@ pub const CANDIDATES_DEFAULT: usize = 6;
 
 /// Runs `ssdf plan` and returns the path file (also written to --out).
 pub fn run(a: PlanArgs) -> Result<PathFile> {
+    crate::check_out_file("--out", &a.out)?;
     if !(a.risk.is_finite() && a.risk > 0.0 && a.risk < 1.0) {
         bail!("--risk must be in (0, 1), got {}", a.risk);
     }

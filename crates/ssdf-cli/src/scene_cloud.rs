@@ -176,6 +176,7 @@ fn contact_text(c: &Contact, robot: &RobotModel, noise_free: &[Obstacle], sphere
 
 /// Runs `ssdf scene from-cloud`.
 pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
+    crate::check_out_file("--out", &a.out)?;
     if !(a.sigma.is_finite() && a.sigma >= 0.0) {
         bail!("--sigma must be a non-negative number of metres, got {}", a.sigma);
     }
@@ -405,6 +406,7 @@ pub struct SampleCloudArgs {
 /// Runs `ssdf scene sample-cloud`: a synthetic point cloud of a problem's surfaces (every face,
 /// no occlusion), to try `ssdf scene from-cloud` without a sensor.
 pub fn run_sample_cloud(a: SampleCloudArgs) -> Result<()> {
+    crate::check_out_file("--out", &a.out)?;
     if !(a.spacing.is_finite() && a.spacing >= 0.001) {
         bail!("--spacing must be at least 0.001 m, got {}", a.spacing);
     }

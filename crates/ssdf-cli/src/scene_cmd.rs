@@ -235,6 +235,7 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             }
         }
         SceneCommand::FromMbm { scene, request, out, sigma, seed } => {
+            crate::check_out_file("--out", &out)?;
             let robot = RobotModel::fetch();
             let p = from_mbm(&robot, &scene, &request, sigma, &CoveringSettings::default(), seed)?;
             p.validate_for(&robot, &out.display().to_string())?;
@@ -293,6 +294,7 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
             }
         }
         SceneCommand::Render { file, out } => {
+            crate::check_out_file("--out", &out)?;
             let (p, robot) = load_problem(&file)?;
             render(&p, &robot, &out)?;
             eprintln!("wrote {}", out.display());

@@ -155,3 +155,16 @@ fn a_figure_into_a_missing_folder_names_it() {
     assert_eq!(left.len(), 1, "{left:?}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// An existing folder given as an output file is refused before any work, naming the option.
+#[test]
+fn a_folder_as_an_output_file_is_refused_first() {
+    let dir = temp_dir("outdir");
+    let p = dir.join("p.json");
+    ok(&ssdf(&["scene", "generate", "--seed", "3", "--out", p.to_str().unwrap()]));
+    let (ps, ds) = (p.to_str().unwrap(), dir.to_str().unwrap());
+    fails_with(&ssdf(&["plan", "--problem", ps, "--out", ds]), "is a folder");
+    fails_with(&ssdf(&["scene", "render", ps, "--out", ds]), "is a folder");
+    fails_with(&ssdf(&["scene", "sample-cloud", ps, "--out", ds]), "is a folder");
+    std::fs::remove_dir_all(&dir).ok();
+}
