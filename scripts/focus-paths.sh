@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Makes the focus paths of the shipped model's stage 10 (models/fetch/MODEL_CARD.md): COUNT
+# Makes the focus paths of the paper-architecture model's task focus (models/fetch-paper/MODEL_CARD.md): COUNT
 # tabletop problems from seed SEED on (disjoint from the paper set's seeds 0..49) and the
 # exact-geometry planner's path for each (`ssdf plan --model oracle`), whose waypoints and
 # candidates `ssdf dataset --focus-configs OUT/paths/*.json` then draws configurations around.

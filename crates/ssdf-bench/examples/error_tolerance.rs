@@ -7,7 +7,7 @@
 //! Monte-Carlo risk of every returned path.
 //!
 //! σ follows the stochastic SDF's σ head, which widens by the model's own error
-//! (σ² ≈ σ*² + e², `models/fetch/MODEL_CARD.md` "Why the σ error follows the μ error"):
+//! (σ² ≈ σ*² + e², `docs/RESULTS.md` point 4(n)):
 //! `widen` = √(σ*² + e²), `sensing` = σ* alone.
 //!
 //! Usage:

@@ -147,7 +147,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
             Some(Box::new(WholeRobotModel::exact_shapes_owned(robot.clone(), BUILT_IN_SIGMA_M)))
         } else {
             let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
-            let m = m.for_robot(&robot)?;
+            let model_robot = m.robot_with_model_links(&robot)?;
+            let m = m.for_robot(&model_robot)?;
             // Every problem's σ against the model's, before anything runs: the generated and
             // MotionBenchMaker sets sense with σ = 2 cm, problem files with their own.
             match &loaded {

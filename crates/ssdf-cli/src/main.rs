@@ -40,16 +40,19 @@ enum Command {
     /// Generate, import (MotionBenchMaker), check and draw planning problems.
     #[command(subcommand)]
     Scene(scene_cmd::SceneCommand),
-    /// Generate training data for the stochastic SDF (the paper's sizes by default).
+    /// Generate training data for the paper-architecture network (`ssdf train --arch paper`; the
+    /// paper's sizes by default). The link-frame model draws its own points.
     ///
     /// Example: ssdf dataset --out data/fetch --seed 0
     ///          ssdf dataset --out data/tiny --configs 20 --random 50
     ///          ssdf dataset --out data/focus --focus-configs focus/paths/*.json
     Dataset(dataset_cmd::DatasetArgs),
-    /// Train the stochastic SDF on a dataset (negative ELBO, Adam), checkpointing every epoch.
+    /// Train the stochastic SDF (negative ELBO, Adam), checkpointing every epoch: the link-frame
+    /// model from the robot's geometry (default), or the paper's network on a dataset.
     ///
-    /// Example: ssdf train --data data/fetch --out models/mine --epochs 120 --lr 1e-3 --schedule cosine
-    ///          ssdf train --data data/fetch --out models/mine --epochs 200 --resume
+    /// Example: ssdf train --out models/mine                    (the link-frame model, built-in Fetch)
+    ///          ssdf train --urdf panda.urdf --package-root panda --group fer_joint1,...,fer_joint7 --out models/panda
+    ///          ssdf train --arch paper --data data/fetch --out models/mine --epochs 120 --lr 1e-3 --schedule cosine
     Train(train_cmd::TrainArgs),
     /// Plan: the proposed chance-constrained planner or the inflated RRT-Connect baseline.
     ///

@@ -57,6 +57,9 @@ pub enum ModelCommand {
         /// Seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// A true distance |d| at most this is "near" (m).
+        #[arg(long, value_name = "M", default_value_t = 0.15)]
+        near: f64,
         /// Folder for eval.json and eval.png (default: the model folder).
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
@@ -86,11 +89,15 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
         ModelCommand::Query { model, robot, q, points, json } => {
             let robot = robot.load()?;
             let (_, m) = load(&model)?;
+            let robot = m.robot_with_model_links(&robot)?;
             let m = m.for_robot(&robot)?;
             let q = parse_q(&robot, &q)?;
             let pts: Vec<[f64; 3]> = crate::robot_cmd::read_points(&points)?.iter().map(|p| [p.x, p.y, p.z]).collect();
+            // Every pair through its network (the planner's calls skip far pairs of a link-frame
+            // model; a query answers them all).
             let mut e = DistanceEval::default();
-            m.eval_points(&q, &pts, &mut e)?;
+            let qs: Vec<f64> = q.iter().copied().cycle().take(q.len() * pts.len()).collect();
+            m.eval_rows(&qs, &pts, &mut e)?;
             let k = e.n_links;
             let out = QueryJson {
                 links: m.link_names(),
@@ -110,11 +117,13 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
                 }
             }
         }
-        ModelCommand::Eval { model, robot, paths, waypoints, seed, out, json } => {
+        ModelCommand::Eval { model, robot, paths, waypoints, seed, near, out, json } => {
             let robot = robot.load()?;
             let (dir, m) = load(&model)?;
+            let robot = m.robot_with_model_links(&robot)?;
             let dir_for_log = dir.clone();
-            let settings = EvalSettings { n_paths: paths, waypoints, seed, ..Default::default() };
+            let settings =
+                EvalSettings { n_paths: paths, waypoints, seed, near_threshold_m: near, ..Default::default() };
             let ds = &m.config.dataset.settings;
             let report = evaluate(&m, &robot, ds.sigma_m, (ds.workspace_min_m, ds.workspace_max_m), &settings)?;
             let out_dir = out.unwrap_or(dir);
@@ -138,17 +147,19 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
                     waypoints,
                     1e3 * report.true_sigma_m
                 );
+                println!("{} model; near: |d| ≤ {} m; errors in mm", m.kind(), near);
                 println!(
-                    "{:<24} {:>10} {:>10} {:>12} {:>12} {:>8}",
-                    "link", "|μ−d| mm", "|σ−σ*| mm", "near |μ−d|", "near |σ−σ*|", "near n"
+                    "{:<24} {:>8} {:>8} {:>10} {:>10} {:>11} {:>8}",
+                    "link", "|μ−d|", "|σ−σ*|", "near |μ−d|", "near p99", "near |σ−σ*|", "near n"
                 );
                 for l in &report.links {
                     println!(
-                        "{:<24} {:>10.2} {:>10.2} {:>12.2} {:>12.2} {:>8}",
+                        "{:<24} {:>8.3} {:>8.3} {:>10.3} {:>10.3} {:>11.3} {:>8}",
                         l.link,
                         1e3 * l.mean_mae_m,
                         1e3 * l.std_mae_m,
                         1e3 * l.near_mean_mae_m,
+                        1e3 * l.near_p99_mean_err_m,
                         1e3 * l.near_std_mae_m,
                         l.n_near
                     );

@@ -564,7 +564,8 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
             Box::new(WholeRobotModel::exact_shapes_owned(robot.clone(), p.sensing.sigma_m()))
         } else {
             let m = NeuralSdf::load(&model_dir).with_context(|| format!("--model {}", model_dir.display()))?;
-            let m = m.for_robot(&robot)?;
+            let model_robot = m.robot_with_model_links(&robot)?;
+            let m = m.for_robot(&model_robot)?;
             m.check_sigma(p.sensing.sigma_m())
                 .with_context(|| format!("--model {} with --problem {}", model_dir.display(), a.problem.display()))?;
             if a.allow_inaccurate_model {

@@ -397,6 +397,43 @@ fn model_folders_and_datasets() {
         put(&m, "model.safetensors", b);
         query(&m);
     });
+    // The link-frame architecture: its config (architecture kind, link regions, settings) and
+    // its per-link tensors.
+    let lf = dir.join("link-frame");
+    common::ok(&ssdf(&[
+        "train",
+        "--out",
+        lf.to_str().unwrap(),
+        "--rows-per-link",
+        "2000",
+        "--epochs",
+        "1",
+        "--hidden",
+        "8",
+        "--depth",
+        "1",
+    ]));
+    let fetch = ssdf_robot::RobotModel::fetch();
+    let query_lf = |dir: &Path| {
+        if let Ok(net) = ssdf_model::NeuralSdf::load(dir).and_then(|n| n.for_robot(&fetch)) {
+            use ssdf_model::DistanceModel;
+            let mut e = ssdf_model::DistanceEval::default();
+            let _ = net.eval_points(&[0.1; 8], &[[0.6, 0.0, 0.8], [9.0, 0.0, 0.0]], &mut e);
+        }
+    };
+    let config = std::fs::read(lf.join("config.json")).unwrap();
+    let weights = std::fs::read(lf.join("model.safetensors")).unwrap();
+    fuzz("link-frame-config", std::slice::from_ref(&config), |b| {
+        put(&lf, "config.json", b);
+        query_lf(&lf);
+    });
+    let mut c: serde_json::Value = serde_json::from_slice(&config).unwrap();
+    c.as_object_mut().unwrap().remove("checkpoint");
+    put(&lf, "config.json", c.to_string().as_bytes());
+    fuzz("link-frame-weights", &[weights], |b| {
+        put(&lf, "model.safetensors", b);
+        query_lf(&lf);
+    });
     let data = std::fs::read(d.join("dataset.ssdfd")).unwrap();
     fuzz("dataset", &[data], |b| {
         let f = put(&dir, "m.ssdfd", b);

@@ -1,7 +1,9 @@
 //! Criterion benchmarks of the network: one Adam training step on a batch of 512 rows (report
 //! rows/s = 512 / time), as one pass with the matrix products parallel and as the trainer's two
 //! single-threaded 256-row micro-batches, μ + σ + ∂μ/∂q for 200 and 1000 points (one configuration), and the
-//! forward pass alone for 1000 points as the baseline in the same run. Seeds fixed (0, 1).
+//! forward pass alone for 1000 points as the baseline in the same run; the same calls of the
+//! link-frame model (default architecture, weights after one tiny epoch: the cost does not depend
+//! on them) beside them, `link_frame_*`. Seeds fixed (0, 1).
 //!
 //! Run: `cargo bench -p ssdf-model --bench model`
 #![allow(missing_docs)]
@@ -84,7 +86,20 @@ fn bench(c: &mut Criterion) {
     g.finish();
 
     // A NeuralSdf with random weights costs the same as a trained one.
-    let sdf = NeuralSdf { net: net.clone(), config: dummy_config(), periodic: Vec::new() };
+    let sdf = NeuralSdf::from_paper_net(net.clone(), dummy_config());
+    let lf_dir = std::env::temp_dir().join(format!("ssdf-bench-lf-{}", std::process::id()));
+    let fetch = ssdf_robot::RobotModel::fetch();
+    let settings = ssdf_model::LinkFrameSettings {
+        rows_per_link: 2000,
+        validation_rows_per_link: 100,
+        epochs: 1,
+        ..Default::default()
+    };
+    let mut t = ssdf_model::LinkFrameTrainer::new(&fetch, settings).expect("trainer");
+    t.run_epoch(&|_, _| {});
+    t.save(&lf_dir).expect("save");
+    let lf = NeuralSdf::load(&lf_dir).expect("load").for_robot(&fetch).expect("robot");
+    std::fs::remove_dir_all(&lf_dir).ok();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let q = [0.1, 1.32, 1.4, -0.2, 1.72, 0.0, 1.66, 0.0];
     for n in [200usize, 1000] {
@@ -100,8 +115,17 @@ fn bench(c: &mut Criterion) {
         c.bench_function(&format!("mean_std_dmean_dq_{n}_points_3_links_reverse"), |b| {
             b.iter(|| sdf.eval_pair_jacobians(&q, black_box(&pts), &pairs, &mut e, &mut g).unwrap())
         });
+        c.bench_function(&format!("link_frame_mean_std_dmean_dq_{n}_points"), |b| {
+            b.iter(|| lf.eval_points(&q, black_box(&pts), &mut e).unwrap())
+        });
+        c.bench_function(&format!("link_frame_mean_std_dmean_dq_{n}_points_3_links_reverse"), |b| {
+            b.iter(|| lf.eval_pair_jacobians(&q, black_box(&pts), &pairs, &mut e, &mut g).unwrap())
+        });
         if n == 1000 {
             let qs: Vec<f64> = q.iter().copied().cycle().take(8 * n).collect();
+            c.bench_function("link_frame_mean_std_only_1000_points", |b| {
+                b.iter(|| lf.eval_rows_opt(&qs, black_box(&pts), false, &mut e).unwrap())
+            });
             c.bench_function("mean_std_only_1000_points (baseline)", |b| {
                 b.iter(|| sdf.eval_rows_opt(&qs, black_box(&pts), false, &mut e).unwrap())
             });

@@ -67,6 +67,9 @@ pub struct LinkEval {
     pub far_mean_mae_m: f64,
     /// Mean |σ − σ_true| far.
     pub far_std_mae_m: f64,
+    /// 99th percentile of |μ − d| near (m).
+    #[serde(default)]
+    pub near_p99_mean_err_m: f64,
     /// Near evaluations.
     pub n_near: usize,
     /// Far evaluations.
@@ -101,6 +104,15 @@ pub struct EvalReport {
     pub example: PathProfile,
 }
 
+/// The `p` quantile of `v` (nearest rank; NaN when empty).
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+}
+
 /// Runs the protocol. `workspace` is the box points are drawn from (the dataset's).
 pub fn evaluate(
     model: &NeuralSdf,
@@ -110,7 +122,7 @@ pub fn evaluate(
     settings: &EvalSettings,
 ) -> Result<EvalReport, ModelError> {
     settings.validate()?;
-    model.check_robot(robot)?;
+    let model = &model.clone().for_robot(robot)?;
     let links = robot.distance_links().to_vec();
     let k = links.len();
     let n = robot.dof();
@@ -175,6 +187,7 @@ pub fn evaluate(
         })
         .collect();
     let per_path = per_path.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let mut near_errors: Vec<Vec<f64>> = vec![Vec::new(); k];
     let mut sums = vec![[0.0f64; 6]; k];
     let mut counts = vec![[0usize; 2]; k];
     for p in &per_path {
@@ -184,6 +197,7 @@ pub fn evaluate(
             s[0] += em;
             s[1] += es;
             if near {
+                near_errors[j].push(em);
                 s[2] += em;
                 s[3] += es;
                 counts[j][0] += 1;
@@ -206,6 +220,7 @@ pub fn evaluate(
                 near_std_mae_m: div(sums[j][3], nn),
                 far_mean_mae_m: div(sums[j][4], nf),
                 far_std_mae_m: div(sums[j][5], nf),
+                near_p99_mean_err_m: percentile(&mut near_errors[j], 0.99),
                 n_near: nn,
                 n_far: nf,
             }

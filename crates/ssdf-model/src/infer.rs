@@ -6,6 +6,7 @@ use std::path::Path;
 use rayon::prelude::*;
 use ssdf_robot::RobotModel;
 
+use crate::link_frame_sdf::LinkFrameSdf;
 use crate::mlp::{encode_rows, input_dim, Cache, StochasticSdfNet};
 use crate::train::{read_config, ModelConfig};
 
@@ -143,7 +144,7 @@ pub trait DistanceModel: Sync {
 
 /// Every μ, σ and ∂μ/∂q of `out` is finite (weights that overflow give inf or NaN: no bound
 /// computed from them means anything).
-fn check_outputs(out: &DistanceEval) -> Result<(), ModelError> {
+pub(crate) fn check_outputs(out: &DistanceEval) -> Result<(), ModelError> {
     match out.mean.iter().chain(&out.std).chain(&out.dmean_dq).find(|v| !v.is_finite()) {
         Some(v) => Err(ModelError::Format {
             path: "model".into(),
@@ -164,19 +165,28 @@ pub fn check_pairs(pairs: &[(usize, usize)], points: usize, links: usize) -> Res
     }
 }
 
-/// The trained network with its configuration.
+/// A trained model with its configuration: the paper's network (one MLP on (q, x), §V-A) or
+/// the link-frame model (one network per link behind the exact kinematics,
+/// [`crate::link_frame`]); [`NeuralSdf::load`] reads either from its `config.json`.
 #[derive(Clone, Debug)]
 pub struct NeuralSdf {
-    /// The network.
-    pub net: StochasticSdfNet,
     /// Its `config.json`.
     pub config: ModelConfig,
-    /// Per joint: continuous (2π-periodic), so inputs are wrapped into [−π, π] — the range the
-    /// training configurations were drawn from — before encoding. Set by
-    /// [`NeuralSdf::for_robot`]; empty = no wrapping. Without it a planner's path that winds a
-    /// continuous joint past ±π (allowed: the geometry is periodic) would query the network far
-    /// outside its training distribution.
+    /// Per joint: continuous (2π-periodic), so the paper network's inputs are wrapped into
+    /// [−π, π] — the range the training configurations were drawn from — before encoding.
+    /// Set by [`NeuralSdf::for_robot`]; empty = no wrapping. Without it a planner's path that
+    /// winds a continuous joint past ±π (allowed: the geometry is periodic) would query the
+    /// network far outside its training distribution. (The link-frame model goes through the
+    /// exact kinematics, periodic by construction.)
     pub periodic: Vec<bool>,
+    arch: Arch,
+}
+
+/// The two architectures.
+#[derive(Clone, Debug)]
+enum Arch {
+    Paper(StochasticSdfNet),
+    LinkFrame(LinkFrameSdf),
 }
 
 /// Most rows per parallel chunk: a planner's call of ~360 rows runs as two chunks of 180, and the
@@ -205,14 +215,55 @@ pub fn shipped_model_dir() -> std::path::PathBuf {
 }
 
 impl NeuralSdf {
-    /// Loads a model directory (`config.json` + `model.safetensors`). Every weight must be
-    /// finite.
+    /// Loads a model directory (`config.json` + `model.safetensors`) of either architecture
+    /// (`architecture.kind`). Every weight must be finite. A link-frame model evaluates only
+    /// once its robot is attached ([`NeuralSdf::for_robot`]).
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
         let config = read_config(dir)?;
         config.check_checkpoint_file(dir, "model.safetensors")?;
-        let net =
-            StochasticSdfNet::load(&dir.join("model.safetensors"), config.joint_names.len(), config.link_names.len())?;
-        Ok(Self { net, config, periodic: Vec::new() })
+        let arch = match config.architecture.kind.as_str() {
+            "paper" => Arch::Paper(StochasticSdfNet::load(
+                &dir.join("model.safetensors"),
+                config.joint_names.len(),
+                config.link_names.len(),
+            )?),
+            crate::link_frame_train::LINK_FRAME_KIND => {
+                Arch::LinkFrame(crate::link_frame_train::load_link_frame(dir, &config)?)
+            }
+            other => {
+                return Err(ModelError::Format {
+                    path: dir.join("config.json").display().to_string(),
+                    message: format!("unknown architecture kind '{other}' (known: paper, link-frame)"),
+                })
+            }
+        };
+        Ok(Self { config, periodic: Vec::new(), arch })
+    }
+
+    /// A model of the paper's architecture from its network and configuration.
+    pub fn from_paper_net(net: StochasticSdfNet, config: ModelConfig) -> Self {
+        Self { config, periodic: Vec::new(), arch: Arch::Paper(net) }
+    }
+
+    /// The paper's network, for a model of that architecture.
+    pub fn paper_net(&self) -> Option<&StochasticSdfNet> {
+        match &self.arch {
+            Arch::Paper(n) => Some(n),
+            Arch::LinkFrame(_) => None,
+        }
+    }
+
+    /// The link-frame networks, for a model of that architecture.
+    pub fn link_frame(&self) -> Option<&LinkFrameSdf> {
+        match &self.arch {
+            Arch::LinkFrame(m) => Some(m),
+            Arch::Paper(_) => None,
+        }
+    }
+
+    /// `"paper"` or `"link-frame"`.
+    pub fn kind(&self) -> &str {
+        &self.config.architecture.kind
     }
 
     /// The model's `config.json`.
@@ -239,8 +290,34 @@ impl NeuralSdf {
 
     /// [`NeuralSdf::check_robot`], then wraps the robot's continuous joints into [−π, π] on
     /// every evaluation (exact: the robot's geometry is 2π-periodic in them).
+    /// For a link-frame model, also checks that every link's geometry lies within the
+    /// enclosing sphere the model was trained with (to 1 mm) and attaches the robot, whose
+    /// kinematics put the points into the link frames.
     pub fn for_robot(mut self, robot: &RobotModel) -> Result<Self, ModelError> {
         self.check_robot(robot)?;
+        if let Arch::LinkFrame(m) = &mut self.arch {
+            let spec = self.config.link_frame.as_ref().expect("checked on load");
+            let regions = crate::link_frame_train::link_regions(robot)?;
+            for (want, have) in spec.links.iter().zip(&regions) {
+                let offset = (0..3).map(|a| (want.centre_in_link_m[a] - have.centre_in_link_m[a]).powi(2)).sum::<f64>();
+                if offset.sqrt() + have.radius_m > want.radius_m + 1e-3 {
+                    return Err(ModelError::Format {
+                        path: "model".into(),
+                        message: format!(
+                            "link '{}' of robot '{}' reaches outside the sphere the model was trained on (centre {:?}, \
+                             radius {:.4} m; the robot's: centre {:?}, radius {:.4} m): another geometry",
+                            want.link,
+                            robot.name(),
+                            want.centre_in_link_m,
+                            want.radius_m,
+                            have.centre_in_link_m,
+                            have.radius_m
+                        ),
+                    });
+                }
+            }
+            m.attach(robot, robot.distance_links().to_vec());
+        }
         self.periodic = robot
             .group()
             .iter()
@@ -271,6 +348,18 @@ impl NeuralSdf {
             });
         }
         Ok(())
+    }
+
+    /// The robot with the model's links as its distance links, where the robot has links of
+    /// those names (a URDF robot's default distance links are every link with geometry; a
+    /// model may cover only the ones its group moves — the planner covers the rest with the
+    /// exact geometry). Unchanged where a name is missing ([`Self::check_robot`] then says so).
+    pub fn robot_with_model_links(&self, robot: &RobotModel) -> Result<RobotModel, ModelError> {
+        if self.config.link_names.iter().all(|n| robot.link_index(n).is_ok()) {
+            Ok(robot.clone().with_distance_links(&self.config.link_names)?)
+        } else {
+            Ok(robot.clone())
+        }
     }
 
     /// Checks that the model was trained for this robot: same planning-group joints and the
@@ -308,8 +397,12 @@ impl NeuralSdf {
         with_jacobian: bool,
         out: &mut DistanceEval,
     ) -> Result<(), ModelError> {
-        let n = self.net.n_q;
-        let k = self.net.n_links;
+        let net = match &self.arch {
+            Arch::Paper(net) => net,
+            Arch::LinkFrame(m) => return m.eval_rows(qs, points, with_jacobian, out),
+        };
+        let n = net.n_q;
+        let k = net.n_links;
         let rows = points.len();
         if qs.len() != rows * n {
             return Err(ModelError::Settings {
@@ -355,10 +448,10 @@ impl NeuralSdf {
                         |i| [pts[i][0] as f32, pts[i][1] as f32, pts[i][2] as f32],
                         input,
                     );
-                    self.net.forward(input, r, cache, 1);
+                    net.forward(input, r, cache, 1);
                     if with_jacobian {
                         jac.resize(r * k * n, 0.0);
-                        self.net.mean_jacobian_q(qf, cache, jac, 1);
+                        net.mean_jacobian_q(qf, cache, jac, 1);
                         for (o, v) in dq.iter_mut().zip(jac.iter()) {
                             *o = *v as f64;
                         }
@@ -374,7 +467,9 @@ impl NeuralSdf {
         check_outputs(out)
     }
 
-    /// One configuration × many points, optionally without ∂μ/∂q.
+    /// One configuration × many points, optionally without ∂μ/∂q (the planner's calls: the
+    /// link-frame model skips the networks of the pairs far from their link,
+    /// [`LinkFrameSdf::eval_rows_skip`]).
     fn eval_one_config(
         &self,
         q: &[f64],
@@ -382,19 +477,22 @@ impl NeuralSdf {
         with_jacobian: bool,
         out: &mut DistanceEval,
     ) -> Result<(), ModelError> {
-        if q.len() != self.net.n_q {
+        if q.len() != self.dof() {
             return Err(ModelError::Settings {
                 field: "q",
-                message: format!("the model has {} joints, got {} values", self.net.n_q, q.len()),
+                message: format!("the model has {} joints, got {} values", self.dof(), q.len()),
             });
         }
         let qs: Vec<f64> = q.iter().copied().cycle().take(q.len() * points.len()).collect();
-        self.eval_rows_opt(&qs, points, with_jacobian, out)
+        match &self.arch {
+            Arch::LinkFrame(m) => m.eval_rows_skip(&qs, points, with_jacobian, m.planner_skip_m(), out),
+            Arch::Paper(_) => self.eval_rows_opt(&qs, points, with_jacobian, out),
+        }
     }
 
     /// Many configurations (`[m, n]`) × one point.
     pub fn eval_configs(&self, qs: &[f64], point: [f64; 3], out: &mut DistanceEval) -> Result<(), ModelError> {
-        let m = qs.len() / self.net.n_q.max(1);
+        let m = qs.len() / self.dof().max(1);
         self.eval_rows(qs, &vec![point; m], out)
     }
 }
@@ -422,7 +520,7 @@ impl DistanceModel for NeuralSdf {
         &self.config.link_names
     }
     fn dof(&self) -> usize {
-        self.net.n_q
+        self.config.joint_names.len()
     }
     fn eval_points(&self, q: &[f64], points: &[[f64; 3]], out: &mut DistanceEval) -> Result<(), ModelError> {
         self.eval_one_config(q, points, true, out)
@@ -457,8 +555,12 @@ impl DistanceModel for NeuralSdf {
         out: &mut DistanceEval,
         grads: &mut PairGradients,
     ) -> Result<(), ModelError> {
-        let n = self.net.n_q;
-        let k = self.net.n_links;
+        let net = match &self.arch {
+            Arch::Paper(net) => net,
+            Arch::LinkFrame(m) => return m.eval_select(q, points, select, out, grads),
+        };
+        let n = net.n_q;
+        let k = net.n_links;
         if q.len() != n {
             return Err(ModelError::Settings {
                 field: "q",
@@ -479,7 +581,7 @@ impl DistanceModel for NeuralSdf {
                 let xs: Vec<[f32; 3]> = pts.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
                 encode_rows(r, |_| &qf, |i| xs[i], &mut input);
                 let mut cache = Cache::default();
-                self.net.forward(&input, r, &mut cache, 1);
+                net.forward(&input, r, &mut cache, 1);
                 (cache, xs)
             })
             .collect();
@@ -511,7 +613,7 @@ impl DistanceModel for NeuralSdf {
                 let q_rows: Vec<f32> = qf.iter().copied().cycle().take(xs.len() * n).collect();
                 let lp: Vec<(usize, usize)> = local.iter().map(|&(_, p)| p).collect();
                 let mut dqx = vec![0.0f32; lp.len() * (n + 3)];
-                self.net.mean_gradients_pairs(&q_rows, xs, &lp, cache, &mut dqx, 1);
+                net.mean_gradients_pairs(&q_rows, xs, &lp, cache, &mut dqx, 1);
                 dqx
             })
             .collect();

@@ -11,12 +11,18 @@
 //!   [`NeuralSdf`].
 //! * [`eval`] — the paper's accuracy protocol (random discretised paths).
 //! * [`train`] — the negative-ELBO loss, Adam training, checkpoints (model directories).
+//! * [`link_frame`], [`link_frame_sdf`], [`link_frame_train`] — the link-frame model: one small
+//!   network per link on the point in the link's frame, exact kinematics in front (the
+//!   default shipped model).
 
 pub mod dataset;
 mod error;
 pub mod eval;
 pub mod infer;
 mod linalg;
+pub mod link_frame;
+pub mod link_frame_sdf;
+pub mod link_frame_train;
 pub mod mlp;
 pub mod train;
 mod weights;
@@ -25,6 +31,8 @@ pub use dataset::{Dataset, DatasetHeader, DatasetSettings, FocusRecord};
 pub use error::ModelError;
 pub use eval::{evaluate, EvalReport, EvalSettings, LinkEval};
 pub use infer::{shipped_model_dir, DistanceEval, DistanceModel, NeuralSdf, PairGradients, MAX_PLANNING_VAL_MAE_M};
+pub use link_frame_sdf::LinkFrameSdf;
+pub use link_frame_train::{LinkFrameSettings, LinkFrameSpec, LinkFrameTrainer, LinkRegion};
 pub use mlp::{Adam, Cache, Grads, Linear, StochasticSdfNet};
 pub use train::{read_config, Checkpoint, EpochReport, LrSchedule, ModelConfig, TrainSettings, Trainer};
 pub use weights::{weights_fnv64, write_atomic};

@@ -41,7 +41,7 @@ impl Linear {
     }
 
     /// `out = x·Wᵀ + b` for `rows` rows.
-    fn forward(&self, x: &[f32], rows: usize, out: &mut [f32], threads: usize) {
+    pub(crate) fn forward(&self, x: &[f32], rows: usize, out: &mut [f32], threads: usize) {
         matmul(out, Mat::new(x, rows, self.n_in), Mat::t(&self.weight, self.n_out, self.n_in), false, threads);
         for r in out.chunks_mut(self.n_out) {
             for (o, b) in r.iter_mut().zip(&self.bias) {

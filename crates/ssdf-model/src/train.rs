@@ -247,6 +247,10 @@ pub struct ModelConfig {
     /// resume. Absent in folders written before it was recorded (then not checked).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub checkpoint: Option<Checkpoint>,
+    /// The link-frame model's record (architecture `kind` "link-frame": its settings and
+    /// link regions); absent for the paper's architecture.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link_frame: Option<crate::link_frame_train::LinkFrameSpec>,
 }
 
 /// The file hashes a `config.json` was written with ([`ModelConfig::checkpoint`]).
@@ -283,7 +287,11 @@ impl ModelConfig {
 /// The network's shape, for other tools.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Architecture {
-    /// Inputs: 3·(n + 3).
+    /// `"paper"` (one network on (q, x), §V-A) or `"link-frame"` (one network per link on the
+    /// point in the link's frame, [`crate::link_frame`]); absent in older folders = paper.
+    #[serde(default = "paper_kind")]
+    pub kind: String,
+    /// Inputs: 3·(n + 3) (paper), 3 + 6L per link (link frame).
     pub input_dim: usize,
     /// `"q, x, sin(q, x), cos(q, x)"`.
     pub encoding: String,
@@ -299,6 +307,10 @@ pub struct Architecture {
     pub std_floor_m: f32,
     /// Outputs per head (K).
     pub n_links: usize,
+}
+
+fn paper_kind() -> String {
+    "paper".into()
 }
 
 /// Identifies the training data.
@@ -409,6 +421,7 @@ impl Trainer {
             joint_names: ds.header.joint_names.clone(),
             link_names: ds.header.link_names.clone(),
             architecture: Architecture {
+                kind: paper_kind(),
                 input_dim: input_dim(ds.dof()),
                 encoding: "q, x, sin(q, x), cos(q, x)".into(),
                 hidden: HIDDEN,
@@ -429,6 +442,7 @@ impl Trainer {
             optimizer_steps: 0,
             last_epoch: None,
             checkpoint: None,
+            link_frame: None,
         };
         Self::assemble(ds, net, adam, settings, Vec::new(), config)
     }

@@ -36,7 +36,7 @@ fn training_reduces_loss_and_model_round_trips() {
 
     let model = NeuralSdf::load(&dir).unwrap();
     model.check_robot(&RobotModel::fetch()).unwrap();
-    for (a, b) in model.net.layers().iter().zip(t.net.layers()) {
+    for (a, b) in model.paper_net().unwrap().layers().iter().zip(t.net.layers()) {
         assert_eq!(a.weight, b.weight);
     }
     // A different planning group is a different robot for the model.

@@ -104,7 +104,7 @@ pub struct SafePlanSettings {
     /// Subtracted from every network distance μ before its tail is taken (m): a margin for the
     /// model's own error near contact, which the paper's bound assumes to be zero. Default 0,
     /// the paper's formulation: the network's σ head already widens the tail where its μ errs
-    /// (σ² ≈ σ*² + error², `models/fetch/MODEL_CARD.md`); with chain accounting and reverse
+    /// (σ² ≈ σ*² + error², `docs/RESULTS.md` point 4(n)); with chain accounting and reverse
     /// planning every solved path of the paper set is within its bound without a margin
     /// (`docs/RESULTS.md` point 4).
     pub model_margin_m: f64,
@@ -191,7 +191,7 @@ pub enum BoundStates {
 pub enum PairSigma {
     /// The stochastic SDF's σ head (the paper's formulation). Trained on noisy samples around
     /// an imperfect mean, it learns σ² ≈ σ*² + e² (σ* the sensing noise, e its own μ error,
-    /// `models/fetch/MODEL_CARD.md`): the tails widen where the network is unsure.
+    /// `docs/RESULTS.md` point 4(n)): the tails widen where the network is unsure.
     #[default]
     Model,
     /// The problem's sensing σ for every pair; μ still comes from the model. This trusts the

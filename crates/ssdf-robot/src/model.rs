@@ -495,7 +495,13 @@ impl RobotModel {
     pub fn group_joint_names(&self) -> Vec<&str> {
         self.group.iter().map(|&j| self.joints[j].name.as_str()).collect()
     }
-    /// Distance links (indices).
+    /// True if a planning-group joint moves link `link` (a group joint is among its
+    /// ancestors).
+    pub fn moved_by_group(&self, link: usize) -> bool {
+        self.link_group_ancestors.get(link).is_some_and(|a| !a.is_empty())
+    }
+
+    /// Distance links (indices into [`RobotModel::links`]), in output order.
     pub fn distance_links(&self) -> &[usize] {
         &self.distance_links
     }
