@@ -3,7 +3,9 @@
 //! single-threaded 256-row micro-batches, μ + σ + ∂μ/∂q for 200 and 1000 points (one configuration), and the
 //! forward pass alone for 1000 points as the baseline in the same run; the same calls of the
 //! link-frame model (default architecture, weights after one tiny epoch: the cost does not depend
-//! on them) beside them, `link_frame_*`. Seeds fixed (0, 1).
+//! on them) beside them, `link_frame_*` (the planner's calls, which skip the networks of pairs
+//! over 0.3 m from a link's enclosing sphere, and `link_frame_all_pairs_*` / `_only_`, every
+//! pair through its network). Seeds fixed (0, 1).
 //!
 //! Run: `cargo bench -p ssdf-model --bench model`
 #![allow(missing_docs)]
@@ -125,6 +127,10 @@ fn bench(c: &mut Criterion) {
             let qs: Vec<f64> = q.iter().copied().cycle().take(8 * n).collect();
             c.bench_function("link_frame_mean_std_only_1000_points", |b| {
                 b.iter(|| lf.eval_rows_opt(&qs, black_box(&pts), false, &mut e).unwrap())
+            });
+            // Every pair through its network (no far-pair skip): the accuracy protocol's path.
+            c.bench_function("link_frame_all_pairs_mean_std_dmean_dq_1000_points", |b| {
+                b.iter(|| lf.eval_rows_opt(&qs, black_box(&pts), true, &mut e).unwrap())
             });
             c.bench_function("mean_std_only_1000_points (baseline)", |b| {
                 b.iter(|| sdf.eval_rows_opt(&qs, black_box(&pts), false, &mut e).unwrap())
