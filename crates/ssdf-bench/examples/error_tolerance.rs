@@ -7,7 +7,7 @@
 //! Monte-Carlo risk of every returned path.
 //!
 //! σ follows the stochastic SDF's σ head, which widens by the model's own error
-//! (σ² ≈ σ*² + e², `docs/RESULTS.md` point 4(n)):
+//! (σ² ≈ σ*² + e², `docs/history.md`):
 //! `widen` = √(σ*² + e²), `sensing` = σ* alone.
 //!
 //! Usage:
@@ -29,7 +29,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ssdf_bench::{run_problem, BenchSettings};
 use ssdf_model::{DistanceEval, DistanceModel, ModelError, NeuralSdf};
-use ssdf_plan::{OracleDistance, PlanDirection};
+use ssdf_plan::{DistanceSource, OracleDistance, PlanDirection, SafePlanner};
 use ssdf_robot::{Geometry, RobotModel};
 use ssdf_scene::generator::{generate, GenerateOutcome, GeneratorSettings};
 
@@ -169,14 +169,15 @@ fn paper_set(robot: &RobotModel, first: u64, count: u64) -> Vec<ssdf_scene::Prob
 /// the solved, median bound / Monte-Carlo risk.
 fn run_set(
     robot: &RobotModel,
-    model: &dyn DistanceModel,
+    model: Box<dyn DistanceModel + Send>,
     problems: &[ssdf_scene::Problem],
 ) -> (usize, usize, f64, f64) {
     let settings = BenchSettings { inflations: Vec::new(), direction: PlanDirection::Reverse, ..Default::default() };
+    let planner = SafePlanner::new(robot.clone(), DistanceSource::Custom(model), settings.planner_config()).unwrap();
     let (mut solved, mut above, mut risk_sum) = (0, 0, 0.0);
     let mut ratios = Vec::new();
     for p in problems {
-        let rows = run_problem(robot, Some(model), p, &settings);
+        let rows = run_problem(robot, Some(&planner), p, &settings).unwrap();
         let r = rows.iter().find(|r| r.method == "proposed").expect("a proposed row");
         if r.success {
             solved += 1;
@@ -219,7 +220,7 @@ fn scaled(args: &[String]) {
             .collect();
         let model = ScaledNetwork { exact, net, lambda, sigma_m, scaled_links };
         let t0 = std::time::Instant::now();
-        let (solved, above, risk, med) = run_set(&robot, &model, &problems);
+        let (solved, above, risk, med) = run_set(&robot, Box::new(model), &problems);
         println!(
             "| {lambda} | {solved} / {count} | {above} | {risk:.3} | {med:.1} | {:.0} |",
             t0.elapsed().as_secs_f64()
@@ -253,7 +254,7 @@ fn plan(args: &[String]) {
             widen_sigma: widen,
         };
         let t0 = std::time::Instant::now();
-        let (solved, above, risk, med) = run_set(&robot, &model, &problems);
+        let (solved, above, risk, med) = run_set(&robot, Box::new(model), &problems);
         println!(
             "| {:.1} | {} | {lx} | {lq} | {field_seed} | {solved} / {count} | {above} | {:.3} | {:.1} | {:.0} |",
             e * 1e3,

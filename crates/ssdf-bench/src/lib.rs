@@ -7,6 +7,8 @@
 //! `summary.md` (Table I layout with the paper's numbers beside ours), `risk_cdf.png` (Fig. 4) and
 //! `calibration.png` (bound vs Monte-Carlo risk).
 
+pub mod figures;
+
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
@@ -14,19 +16,26 @@ use std::time::Instant;
 use nalgebra::Point3;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
-use ssdf_model::DistanceModel;
 use ssdf_plan::{
-    path_length, plan_safe_candidates, rrt_connect, CandidateOptions, ChainNormals, PlanDirection, RiskAccounting,
-    RrtSettings, RrtStatus, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
+    path_length, rrt_connect, Certify, ChainNormals, PlanDirection, PlannerConfig, RiskAccounting, RrtSettings,
+    RrtStatus, SafePlanSettings, SafePlanner, SigmaSource, StepGradient,
 };
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
 use ssdf_scene::{CollisionWorld, Problem};
 use ssdf_viz::{plot_panels, Panel, Series, BLUE, GREEN, ORANGE, PURPLE, RED};
 
-/// Errors while writing results.
+/// Errors of the benchmark: a refused problem, a failed model, a file not written.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
+    /// The planner refused a problem, or its distance model failed.
+    #[error("{problem}: {source}")]
+    Plan {
+        /// The problem's name.
+        problem: String,
+        /// The planner's error.
+        source: ssdf_plan::PlanError,
+    },
     /// A file could not be written.
     #[error("{path}: {message}")]
     Write {
@@ -35,6 +44,15 @@ pub enum BenchError {
         /// The problem.
         message: String,
     },
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Draw(#[from] ssdf_viz::VizError),
+    /// The distance model failed.
+    #[error("distance model: {0}")]
+    Model(#[from] ssdf_model::ModelError),
+    /// A kinematics call failed (a configuration outside the robot's limits).
+    #[error(transparent)]
+    Robot(#[from] ssdf_robot::RobotError),
 }
 
 /// Benchmark settings.
@@ -77,7 +95,7 @@ pub struct BenchSettings {
     #[serde(default)]
     pub candidate_inflation: f64,
     /// Settle the proposed planner's risk ledger with the robot's exact geometry and the
-    /// problem's σ instead of the model (`ssdf_plan::plan_safe_certified`): the model still
+    /// problem's σ instead of the model (`ssdf_plan::AlgRun::certifier`): the model still
     /// chooses the steps, the budgeted and reported bound no longer depends on its errors
     /// (false = the model does both, the paper).
     #[serde(default)]
@@ -140,7 +158,7 @@ impl Default for BenchSettings {
             proposed: true,
             model_margin_m: 0.0,
             risk_accounting: RiskAccounting::Chain,
-            candidates: 6,
+            candidates: ssdf_plan::CANDIDATES_DEFAULT,
             approach_m: approach_default(),
             direction: PlanDirection::Both,
             candidate_inflation: ssdf_plan::CANDIDATE_INFLATION_DEFAULT,
@@ -158,7 +176,24 @@ impl Default for BenchSettings {
 }
 
 impl BenchSettings {
-    /// The proposed planner's settings these bench settings ask for.
+    /// The proposed planner's configuration these bench settings ask for (a network's recorded
+    /// accuracy is not checked: the benchmark measures whatever it is given).
+    pub fn planner_config(&self) -> PlannerConfig {
+        PlannerConfig {
+            alg: self.planner_settings(),
+            direction: Some(self.direction),
+            sigma_source: if self.sensing_sigma { SigmaSource::Sensing } else { SigmaSource::Model },
+            candidates: self.candidates,
+            approach_m: self.approach_m,
+            candidate_inflation: self.candidate_inflation,
+            certify: if self.certify_exact { Certify::ExactGeometry } else { Certify::Model },
+            seed: self.seed,
+            allow_inaccurate_model: true,
+            ..PlannerConfig::default()
+        }
+    }
+
+    /// The Alg. 1 settings these bench settings ask for.
     pub fn planner_settings(&self) -> SafePlanSettings {
         let d = SafePlanSettings::default();
         SafePlanSettings {
@@ -291,8 +326,15 @@ pub fn ee_displacement(robot: &RobotModel, path: &[Vec<f64>]) -> f64 {
     total
 }
 
-/// Runs every method on one problem.
-pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Problem, s: &BenchSettings) -> Vec<Row> {
+/// Runs every method on one problem: the inflated baselines (`s.inflations`) and, with
+/// `planner` (its configuration from [`BenchSettings::planner_config`]), the proposed planner.
+/// `Err`: the planner refused the problem or its distance model failed.
+pub fn run_problem(
+    robot: &RobotModel,
+    planner: Option<&SafePlanner>,
+    p: &Problem,
+    s: &BenchSettings,
+) -> Result<Vec<Row>, BenchError> {
     let spheres = p.sphere_list();
     let sigma = p.sensing.sigma_m();
     let mc = RiskSettings { samples: s.mc_samples, seed: s.seed, ..Default::default() };
@@ -341,7 +383,7 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             ccik_step_median_s: f64::NAN,
         });
     }
-    if let (true, Some(model)) = (s.proposed, model) {
+    if let (true, Some(planner)) = (s.proposed, planner) {
         let mut row = Row {
             problem: p.name.clone(),
             method: "proposed".into(),
@@ -369,85 +411,50 @@ pub fn run_problem(robot: &RobotModel, model: Option<&dyn DistanceModel>, p: &Pr
             ccik_steps: 0,
             ccik_step_median_s: f64::NAN,
         };
-        if let Some(tip) = robot.tip_link() {
-            let mut poses = robot.new_poses();
-            robot.fk_unchecked(&p.goal, &mut poses);
-            let goal_pose = *poses.world_from_link(tip);
-            let mut settings = s.planner_settings();
-            if s.sensing_sigma {
-                settings.pair_sigma = ssdf_plan::PairSigma::Sensing { sigma_m: sigma };
-            }
-            let (world0, used_inflation) =
-                ssdf_plan::candidate_world(robot, &p.noise_free, &spheres, &p.start, &p.goal, s.candidate_inflation);
-            row.candidate_inflation = used_inflation;
-            let approach = (s.approach_m > 0.0)
-                .then(|| ssdf_plan::ApproachSettings { distance_m: s.approach_m, ..Default::default() });
-            let certifier = s.certify_exact.then(|| ssdf_plan::WholeRobotModel::exact_shapes(robot, sigma));
-            let problem = SafePlanProblem {
-                robot,
-                model,
-                certifier: certifier.as_ref().map(|c| c as &dyn ssdf_model::DistanceModel),
-                spheres: &spheres,
-                sensing_sigma_m: sigma,
-                noise_free: &p.noise_free,
-                world: &world0,
-                start: &p.start,
-                goal: &p.goal,
-                tip,
-                goal_pose: &goal_pose,
-            };
-            let rrt = RrtSettings::default();
-            // The 0 % baseline's path is the straight candidate (same seed, same world); without
-            // it (baselines skipped or failed) the planner plans its own.
-            let first = candidate0.as_ref().filter(|_| used_inflation == 0.0).map(|(c, _)| &c[..]);
-            let options = CandidateOptions {
-                first,
-                seed: s.seed,
-                max_attempts: s.candidates,
-                rrt: &rrt,
-                approach: approach.as_ref(),
-            };
-            let multi = plan_safe_candidates(&problem, &options, &settings);
-            let reused = first.is_some_and(|f| multi.candidate == f);
-            let out = multi.outcome;
-            // The 0 % run's time counts only where its path is the candidate used.
-            row.time_candidate_s = multi.extra_candidate_time_s + if reused { t_cand } else { 0.0 };
-            // Wall clock: two attempts run at a time, so the phases' sums may exceed it.
-            row.time_total_s = multi.wall_time_s + if reused { t_cand } else { 0.0 };
-            if out.status == SafePlanStatus::NoCandidate {
-                rows.push(row);
-                return rows;
-            }
-            row.initial_risk = match (&candidate0, reused) {
-                (Some((_, init)), true) => *init,
-                _ => mc_risk(robot, &p.noise_free, &spheres, sigma, &multi.candidate, &mc).risk,
-            };
-            row.status = snake(&out.status);
-            row.success = out.status == SafePlanStatus::Solved;
-            row.risk_bound = out.risk_bound;
-            row.goal_error_m = out.final_position_error_m;
-            row.approach_m = multi.approach_m.unwrap_or(f64::NAN);
-            row.reversed = out.reversed;
-            row.seed = multi.seed;
-            row.failure = out.failure.as_ref().map(snake).unwrap_or_default();
-            row.attempts = multi.attempts;
-            row.waypoints = out.path.len();
-            row.ccik_steps = out.steps;
-            row.ccik_step_median_s = percentile(&out.ccik_step_times_s, 0.5);
-            row.time_safe_s = multi.safe_time_s;
-
-            if out.path.len() >= 2 {
-                let est = mc_risk(robot, &p.noise_free, &spheres, sigma, &out.path, &mc);
-                row.mc_risk = est.risk;
-                row.mc_ci_lo = est.ci95[0];
-                row.mc_ci_hi = est.ci95[1];
-                row.ee_displacement_m = ee_displacement(robot, &out.path);
-                row.path_length_rad = path_length(&out.path);
-            }
+        // The 0 % baseline's path is the straight candidate (same seed, same world): the planner
+        // uses it where its candidate world's inflation comes out 0 and no approach is built.
+        let first = candidate0.as_ref().map(|(c, _)| &c[..]);
+        let rep = planner.plan_from(p, first).map_err(|source| BenchError::Plan { problem: p.name.clone(), source })?;
+        let reused = first.is_some_and(|f| rep.candidate == f);
+        let time = |k: &str| rep.timings_s.get(k).copied().unwrap_or(0.0);
+        row.candidate_inflation = rep.inflation;
+        // The 0 % run's time counts only where its path is the candidate used.
+        row.time_candidate_s = time("candidate_plan") + if reused { t_cand } else { 0.0 };
+        // Wall clock: two attempts run at a time, so the phases' sums may exceed it.
+        row.time_total_s = time("total") + if reused { t_cand } else { 0.0 };
+        if rep.attempts.is_none() {
+            // No candidate: RRT-Connect found none.
+            rows.push(row);
+            return Ok(rows);
+        }
+        row.initial_risk = match (&candidate0, reused) {
+            (Some((_, init)), true) => *init,
+            _ => mc_risk(robot, &p.noise_free, &spheres, sigma, &rep.candidate, &mc).risk,
+        };
+        row.success = rep.solved();
+        row.status = rep.status.clone();
+        row.risk_bound = rep.risk_bound.unwrap_or(f64::NAN);
+        row.goal_error_m = rep.final_position_error_m.unwrap_or(f64::NAN);
+        row.approach_m = rep.approach_m.unwrap_or(f64::NAN);
+        row.reversed = rep.reversed.unwrap_or(false);
+        row.seed = rep.seed;
+        row.failure = rep.failure.clone().unwrap_or_default();
+        row.attempts = rep.attempts.unwrap_or(0);
+        row.waypoints = rep.waypoints.len();
+        row.ccik_steps = rep.ccik_steps.unwrap_or(0);
+        row.ccik_step_median_s = rep.ccik_median_s.unwrap_or(f64::NAN);
+        row.time_safe_s = time("safe_plan");
+        if rep.waypoints.len() >= 2 {
+            let est = mc_risk(robot, &p.noise_free, &spheres, sigma, &rep.waypoints, &mc);
+            row.mc_risk = est.risk;
+            row.mc_ci_lo = est.ci95[0];
+            row.mc_ci_hi = est.ci95[1];
+            row.ee_displacement_m = ee_displacement(robot, &rep.waypoints);
+            row.path_length_rad = rep.path_length_rad;
         }
         rows.push(row);
     }
-    rows
+    Ok(rows)
 }
 
 fn mean_sd(v: &[f64]) -> (f64, f64, usize) {

@@ -2,7 +2,7 @@
 //! (no 0 % baseline path to reuse) and still solve a generated problem (seed 0, exact geometry),
 //! with its Monte-Carlo risk — an independent estimate — within its bound.
 use ssdf_bench::{run_problem, BenchSettings};
-use ssdf_plan::{OracleDistance, RiskAccounting};
+use ssdf_plan::{DistanceSource, OracleDistance, RiskAccounting, SafePlanner};
 use ssdf_scene::generator::{generate, GenerateOutcome, GeneratorSettings};
 
 #[test]
@@ -19,7 +19,9 @@ fn proposed_alone_plans_its_own_candidate() {
         risk_accounting: RiskAccounting::Chain,
         ..Default::default()
     };
-    let rows = run_problem(&robot, Some(&oracle), &p, &s);
+    let planner =
+        SafePlanner::new(robot.clone(), DistanceSource::Custom(Box::new(oracle)), s.planner_config()).unwrap();
+    let rows = run_problem(&robot, Some(&planner), &p, &s).unwrap();
     assert_eq!(rows.len(), 1, "only the proposed row");
     let r = &rows[0];
     assert_eq!(r.method, "proposed");

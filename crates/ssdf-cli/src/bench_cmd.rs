@@ -8,8 +8,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ssdf_bench::{run_problem, write_outputs, BenchSettings};
-use ssdf_model::{DistanceModel, NeuralSdf};
-use ssdf_plan::WholeRobotModel;
+use ssdf_model::NeuralSdf;
+use ssdf_plan::{DistanceSource, SafePlanner};
 use ssdf_robot::RobotModel;
 use ssdf_scene::{from_mbm, generate, CoveringSettings, GenerateOutcome, GeneratorSettings, Problem};
 
@@ -45,6 +45,7 @@ fn set_name(s: Set) -> String {
 ///          ssdf bench --set mbm-table-pick --count 10 --mbm-dir ../shared/benchmarks/motionbenchmaker-fetch --out results/mbm
 ///          ssdf bench --set dir --problems my-problems/ --out results/mine
 #[derive(Args)]
+#[command(verbatim_doc_comment)]
 pub struct BenchArgs {
     /// Problem set.
     #[arg(long, value_enum, default_value_t = Set::Paper)]
@@ -137,18 +138,15 @@ pub fn run(a: BenchArgs) -> Result<()> {
         Some(l) => l.len(),
         None => a.count.unwrap_or(50),
     };
-    let model: Option<Box<dyn DistanceModel>> = if a.no_proposed {
+    let source = if a.no_proposed {
         None
     } else {
         let dir = a.model.clone().unwrap_or_else(default_model_dir);
         if dir.as_os_str() == "oracle" {
-            // The generated and MotionBenchMaker sets sense with σ = 2 cm; problem files with
-            // another σ get an oracle of their own below.
-            Some(Box::new(WholeRobotModel::exact_shapes_owned(robot.clone(), BUILT_IN_SIGMA_M)))
+            // The exact geometry with each problem's own σ.
+            Some(DistanceSource::ExactGeometry)
         } else {
             let m = NeuralSdf::load(&dir).with_context(|| format!("--model {}", dir.display()))?;
-            let model_robot = m.robot_with_model_links(&robot)?;
-            let m = m.for_robot(&model_robot)?;
             // Every problem's σ against the model's, before anything runs: the generated and
             // MotionBenchMaker sets sense with σ = 2 cm, problem files with their own.
             match &loaded {
@@ -160,7 +158,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 }
                 None => m.check_sigma(BUILT_IN_SIGMA_M).with_context(|| format!("--model {}", dir.display()))?,
             }
-            Some(Box::new(m))
+            Some(DistanceSource::Network(Box::new(m)))
         }
     };
     let family = match a.set {
@@ -199,22 +197,24 @@ pub fn run(a: BenchArgs) -> Result<()> {
         sensing_sigma: a.overrides.sigma_source == Some(crate::plan_cmd::SigmaSourceArg::Sensing),
         bound_states: a.overrides.bound_states.map(crate::plan_cmd::BoundStatesArg::setting),
     };
-    settings
-        .planner_settings()
-        .validate()
-        .context("planner settings (--risk, --spacing, --trust-region, --risk-weight, --candidate-weight)")?;
-    if !(settings.candidate_inflation.is_finite() && settings.candidate_inflation >= 0.0) {
-        bail!("--candidate-inflation must be ≥ 0, got {}", settings.candidate_inflation);
-    }
-    if !(settings.approach_m.is_finite() && settings.approach_m >= 0.0) {
-        bail!("--approach must be ≥ 0 (m), got {}", settings.approach_m);
-    }
     if settings.candidates == 0 {
         bail!("--candidates must be ≥ 1");
     }
     if !(settings.model_margin_m.is_finite() && settings.model_margin_m >= 0.0) {
         bail!("--model-margin must be ≥ 0 m, got {}", settings.model_margin_m);
     }
+    let config = settings.planner_config();
+    config.validate().context(
+        "planner settings (--risk, --candidate-inflation, --approach, --candidates, --spacing, --trust-region, \
+         --risk-weight, --candidate-weight, --model-margin)",
+    )?;
+    let planner = match source {
+        Some(source) => Some(
+            SafePlanner::new(robot.clone(), source, config)
+                .with_context(|| format!("--model {}", a.model.as_deref().unwrap_or(&default_model_dir()).display()))?,
+        ),
+        None => None,
+    };
     std::fs::create_dir_all(&a.out).with_context(|| format!("--out: cannot create {}", a.out.display()))?;
     let bar = ProgressBar::new(count as u64);
     bar.set_style(
@@ -224,7 +224,6 @@ pub fn run(a: BenchArgs) -> Result<()> {
     );
     let t0 = Instant::now();
     let mut rows = Vec::new();
-    let oracle = a.model.as_deref() == Some(std::path::Path::new("oracle"));
     for n in 0..count {
         let i = a.first + n;
         let problem: Problem = match (family, &loaded) {
@@ -248,12 +247,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 )?
             }
         };
-        let own_oracle: Option<Box<dyn DistanceModel>> = (oracle && problem.sensing.sigma_m() != BUILT_IN_SIGMA_M)
-            .then(|| {
-                Box::new(WholeRobotModel::exact_shapes_owned(robot.clone(), problem.sensing.sigma_m()))
-                    as Box<dyn DistanceModel>
-            });
-        let new = run_problem(&robot, own_oracle.as_deref().or(model.as_deref()), &problem, &settings);
+        let new = run_problem(&robot, planner.as_ref(), &problem, &settings)?;
         if !std::io::stderr().is_terminal() {
             // No progress bar without a terminal (logs, CI): one line per problem instead.
             let brief: Vec<String> =

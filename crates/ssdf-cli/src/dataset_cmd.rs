@@ -17,6 +17,7 @@ use crate::robot_cmd::RobotArgs;
 ///          ssdf dataset --focus-configs focus/paths/*.json --out data/focus   (80 % of the
 ///          configurations around those paths' waypoints; scripts/focus-paths.sh makes them)
 #[derive(Args)]
+#[command(verbatim_doc_comment)]
 pub struct DatasetArgs {
     #[command(flatten)]
     robot: RobotArgs,

@@ -7,6 +7,7 @@ mod dataset_cmd;
 mod demo_cmd;
 mod model_cmd;
 mod plan_cmd;
+mod planner_args;
 mod risk_cmd;
 mod robot_cmd;
 mod scene_cloud;
@@ -33,6 +34,7 @@ enum Command {
     /// Monte-Carlo risk, figures and a 3-D view (no downloads, no training: the shipped model).
     ///
     /// Example: ssdf demo --seed 0 --out demo-out
+    #[command(verbatim_doc_comment)]
     Demo(demo_cmd::DemoArgs),
     /// Inspect a robot model: joints, planning group, geometry, FK and link distances.
     #[command(subcommand)]
@@ -46,6 +48,7 @@ enum Command {
     /// Example: ssdf dataset --out data/fetch --seed 0
     ///          ssdf dataset --out data/tiny --configs 20 --random 50
     ///          ssdf dataset --out data/focus --focus-configs focus/paths/*.json
+    #[command(verbatim_doc_comment)]
     Dataset(dataset_cmd::DatasetArgs),
     /// Train the stochastic SDF (negative ELBO, Adam), checkpointing every epoch: the link-frame
     /// model from the robot's geometry (default), or the paper's network on a dataset.
@@ -53,21 +56,25 @@ enum Command {
     /// Example: ssdf train --out models/mine                    (the link-frame model, built-in Fetch)
     ///          ssdf train --urdf panda.urdf --package-root panda --group fer_joint1,...,fer_joint7 --out models/panda
     ///          ssdf train --arch paper --data data/fetch --out models/mine --epochs 120 --lr 1e-3 --schedule cosine
+    #[command(verbatim_doc_comment)]
     Train(train_cmd::TrainArgs),
     /// Plan: the proposed chance-constrained planner or the inflated RRT-Connect baseline.
     ///
     /// Example: ssdf plan --problem p.json --out path.json
     ///          ssdf plan --problem p.json --method inflated --inflation 0.2 --out base.json --json
+    #[command(verbatim_doc_comment)]
     Plan(plan_cmd::PlanArgs),
     /// The paper's experiment: baselines and the proposed planner on a problem set.
     ///
     /// Example: ssdf bench --set paper --count 50 --out bench/
     ///          ssdf bench --set mbm-table-pick --count 10 --samples 5000 --out bench-mbm/
     ///          ssdf bench --set dir --problems my-problems/ --out bench-mine/
+    #[command(verbatim_doc_comment)]
     Bench(bench_cmd::BenchArgs),
     /// Monte-Carlo collision risk of a planned path.
     ///
     /// Example: ssdf risk --problem p.json --path path.json --samples 20000 --json
+    #[command(verbatim_doc_comment)]
     Risk(risk_cmd::RiskArgs),
     /// Query or evaluate a trained stochastic SDF.
     #[command(subcommand)]

@@ -22,6 +22,7 @@ pub enum ModelCommand {
     /// μ, σ and ∂μ/∂q of every link for one configuration and a file of points.
     ///
     /// Example: ssdf model query --q 0.1,1.32,1.4,-0.2,1.72,0,1.66,0 --points pts.json --json
+    #[command(verbatim_doc_comment)]
     Query {
         /// Model folder (default: the shipped models/fetch).
         #[arg(long, value_name = "DIR")]
@@ -42,6 +43,7 @@ pub enum ModelCommand {
     /// and a Fig. 2-style plot (true vs predicted μ and σ along one path, gripper and elbow).
     ///
     /// Example: ssdf model eval --model models/fetch --paths 1000
+    #[command(verbatim_doc_comment)]
     Eval {
         /// Model folder (default: the shipped models/fetch).
         #[arg(long, value_name = "DIR")]

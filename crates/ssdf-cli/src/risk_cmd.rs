@@ -25,6 +25,7 @@ use crate::scene_cmd::load_problem;
 ///
 /// Example: ssdf risk --problem p.json --path path.json --samples 20000 --json
 #[derive(Args)]
+#[command(verbatim_doc_comment)]
 pub struct RiskArgs {
     /// Problem file.
     #[arg(long, value_name = "FILE")]

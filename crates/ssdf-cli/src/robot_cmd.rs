@@ -45,6 +45,7 @@ pub enum RobotCommand {
     ///
     /// Example: ssdf robot info --json
     ///          ssdf robot info --urdf fetch.urdf --package-root ./fetch_description --json
+    #[command(verbatim_doc_comment)]
     Info {
         #[command(flatten)]
         robot: RobotArgs,
@@ -55,6 +56,7 @@ pub enum RobotCommand {
     /// Forward kinematics: every link's pose in the robot's base frame.
     ///
     /// Example: ssdf robot fk --q 0.1,1.32,1.4,-0.2,1.72,0,1.66,0 --json
+    #[command(verbatim_doc_comment)]
     Fk {
         #[command(flatten)]
         robot: RobotArgs,
@@ -72,6 +74,7 @@ pub enum RobotCommand {
     ///
     /// Example: echo '[[0.6,0,0.8],[0.2,0.1,1.0]]' > pts.json
     ///          ssdf robot distance --q 0.1,1.32,1.4,-0.2,1.72,0,1.66,0 --points pts.json --json
+    #[command(verbatim_doc_comment)]
     Distance {
         #[command(flatten)]
         robot: RobotArgs,

@@ -9,9 +9,9 @@ use rand::SeedableRng;
 use serde::Serialize;
 use ssdf_robot::RobotModel;
 use ssdf_scene::{
-    read_cloud, sample_cloud, sense_cloud, solve_ik, state_risk_estimate, write_ply, CloudFormat, CloudSettings,
-    CloudStats, CollisionWorld, Contact, GoalPose, IkSettings, IkStatus, Obstacle, Pose, Problem, RobotSpec,
-    SensedSphere, SensingModel,
+    least_risky_goal, read_cloud, sample_cloud, sense_cloud, state_risk_estimate, write_ply, CloudFormat,
+    CloudSettings, CloudStats, CollisionWorld, Contact, GoalPose, GoalSearch, IkSettings, Obstacle, Pose, Problem,
+    RobotSpec, SensedSphere, SensingModel,
 };
 
 use crate::robot_cmd::RobotArgs;
@@ -36,6 +36,7 @@ pub enum CloudFormatArg {
 ///          ssdf scene from-cloud --cloud cam.pcd --base-from-cloud 0.1,0,1.2,0.5,-0.5,0.5,-0.5 \
 ///              --crop -0.5,-1,0.3,1.5,1,1.8 --goal-pose 0.7,0,0.9,0,0,0,1 --out p.json
 #[derive(Args, Debug)]
+#[command(verbatim_doc_comment)]
 pub struct FromCloudArgs {
     /// Point cloud file: PLY (ascii or binary), PCD (ascii or binary) or text (x y z per line).
     /// Points with a NaN or infinite coordinate (a pixel without a return) are skipped.
@@ -278,22 +279,24 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
         (None, Some(target)) => {
             let tip = tip.expect("checked above");
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
-            let mut best: Option<(f64, Vec<f64>)> = None;
-            let mut closest = (f64::INFINITY, f64::INFINITY);
-            for k in 0..a.goal_candidates {
-                // The first solve starts at the start configuration, the others at random ones
-                // (different solutions to choose from).
-                let initial = (k == 0).then_some(start.as_slice());
-                let out =
-                    solve_ik(&robot, tip, &target.isometry(), Some(&world), initial, &IkSettings::default(), &mut rng);
-                closest = (closest.0.min(out.position_error_m), closest.1.min(out.orientation_error_rad));
-                if let (IkStatus::Solved, Some(q)) = (out.status, out.q) {
-                    let risk = state_risk_estimate(&robot, &q, &sphere_list, a.sigma);
-                    if best.as_ref().is_none_or(|(r, _)| risk < *r) {
-                        best = Some((risk, q));
-                    }
-                }
-            }
+            let target = target.isometry();
+            let choice = least_risky_goal(
+                &GoalSearch {
+                    robot: &robot,
+                    tip,
+                    target: &target,
+                    world: &world,
+                    start: &start,
+                    spheres: &sphere_list,
+                    sigma_m: a.sigma,
+                    candidates: a.goal_candidates,
+                    ik: &IkSettings::default(),
+                    good_enough: None,
+                },
+                &mut rng,
+            );
+            let closest = (choice.closest_position_m, choice.closest_orientation_rad);
+            let best = choice.best;
             match best {
                 Some((_, q)) => q,
                 None => bail!(
@@ -383,6 +386,7 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
 ///
 /// Example: ssdf scene sample-cloud p.json --out scan.ply --spacing 0.01 --noise 0.002
 #[derive(Args, Debug)]
+#[command(verbatim_doc_comment)]
 pub struct SampleCloudArgs {
     /// Problem file whose true objects (and noise-free obstacles) are sampled.
     pub file: PathBuf,

@@ -6,14 +6,12 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::Point3;
 use serde::Serialize;
-use ssdf_robot::{LinkPoses, RobotModel};
+use ssdf_robot::RobotModel;
 use ssdf_scene::{
-    from_mbm, generate, CollisionWorld, Contact, CoveringSettings, GenerateOutcome, GeneratorSettings, Obstacle,
-    Primitive, Problem, StartKind,
+    from_mbm, generate, CollisionWorld, Contact, CoveringSettings, GenerateOutcome, GeneratorSettings, Problem,
+    StartKind,
 };
-use ssdf_viz::{plot_views, Layer, Shape2, View};
 
 /// `ssdf scene` subcommands.
 #[derive(Subcommand)]
@@ -22,6 +20,7 @@ pub enum SceneCommand {
     ///
     /// Example: ssdf scene generate --seed 0 --count 50 --out problems/
     ///          ssdf scene generate --seed 7 --out p7.json
+    #[command(verbatim_doc_comment)]
     Generate {
         /// Seed of the first problem.
         #[arg(long, default_value_t = 0)]
@@ -62,6 +61,7 @@ pub enum SceneCommand {
     /// noise-free, the others are sphere-covered and sensed with noise).
     ///
     /// Example: ssdf scene from-mbm --scene scene0001.yaml --request request0001.yaml --out p.json
+    #[command(verbatim_doc_comment)]
     FromMbm {
         /// MoveIt PlanningScene YAML.
         #[arg(long, value_name = "FILE")]
@@ -84,15 +84,18 @@ pub enum SceneCommand {
     /// them), noise-free obstacles from a MoveIt scene, start and goal (or a goal pose by IK).
     ///
     /// Example: ssdf scene from-cloud --cloud scan.ply --noise-free table.yaml --goal-pose 0.7,0,0.9,0,0,0,1 --out p.json
+    #[command(verbatim_doc_comment)]
     FromCloud(Box<crate::scene_cloud::FromCloudArgs>),
     /// Write a synthetic point cloud of a problem's surfaces (binary PLY; every face, no
     /// occlusion, optional per-point noise), to try `from-cloud` without a sensor.
     ///
     /// Example: ssdf scene sample-cloud p.json --out scan.ply --noise 0.002
+    #[command(verbatim_doc_comment)]
     SampleCloud(crate::scene_cloud::SampleCloudArgs),
     /// Check a problem: start/goal validity, sphere count, clearance to the true geometry.
     ///
     /// Example: ssdf scene check p.json --json
+    #[command(verbatim_doc_comment)]
     Check {
         /// Problem file.
         file: PathBuf,
@@ -104,6 +107,7 @@ pub enum SceneCommand {
     /// the robot at start and goal.
     ///
     /// Example: ssdf scene render p.json --out p.png
+    #[command(verbatim_doc_comment)]
     Render {
         /// Problem file.
         file: PathBuf,
@@ -296,173 +300,9 @@ pub fn run(cmd: SceneCommand) -> Result<()> {
         SceneCommand::Render { file, out } => {
             crate::check_out_file("--out", &out)?;
             let (p, robot) = load_problem(&file)?;
-            render(&p, &robot, &out)?;
+            ssdf_bench::figures::render(&p, &robot, &out)?;
             eprintln!("wrote {}", out.display());
         }
     }
-    Ok(())
-}
-
-/// 2-D convex hull (monotone chain).
-fn hull2(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
-    pts.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
-    pts.dedup();
-    if pts.len() < 3 {
-        return pts;
-    }
-    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
-    let mut lower: Vec<(f64, f64)> = Vec::new();
-    for &p in &pts {
-        while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0.0 {
-            lower.pop();
-        }
-        lower.push(p);
-    }
-    let mut upper: Vec<(f64, f64)> = Vec::new();
-    for &p in pts.iter().rev() {
-        while upper.len() >= 2 && cross(upper[upper.len() - 2], upper[upper.len() - 1], p) <= 0.0 {
-            upper.pop();
-        }
-        upper.push(p);
-    }
-    lower.pop();
-    upper.pop();
-    lower.extend(upper);
-    lower
-}
-
-/// Points on an obstacle's surface outline (corners of boxes, rims of cylinders), base frame.
-fn outline_points(o: &Obstacle) -> Vec<Point3<f64>> {
-    let iso = o.pose.isometry();
-    let local: Vec<Point3<f64>> = match o.shape {
-        Primitive::Box { size_m } => {
-            let h = [0.5 * size_m[0], 0.5 * size_m[1], 0.5 * size_m[2]];
-            (0..8)
-                .map(|i| {
-                    Point3::new(
-                        if i & 1 == 0 { -h[0] } else { h[0] },
-                        if i & 2 == 0 { -h[1] } else { h[1] },
-                        if i & 4 == 0 { -h[2] } else { h[2] },
-                    )
-                })
-                .collect()
-        }
-        Primitive::Cylinder { radius_m, height_m } => (0..48)
-            .map(|i| {
-                let a = (i % 24) as f64 / 24.0 * std::f64::consts::TAU;
-                Point3::new(
-                    radius_m * a.cos(),
-                    radius_m * a.sin(),
-                    if i < 24 { -0.5 * height_m } else { 0.5 * height_m },
-                )
-            })
-            .collect(),
-        Primitive::Sphere { radius_m } => (0..64)
-            .map(|i| {
-                let a = i as f64 / 64.0 * std::f64::consts::TAU;
-                Point3::new(radius_m * a.cos(), radius_m * a.sin(), 0.0)
-            })
-            .chain((0..64).map(|i| {
-                let a = i as f64 / 64.0 * std::f64::consts::TAU;
-                Point3::new(radius_m * a.cos(), 0.0, radius_m * a.sin())
-            }))
-            .collect(),
-    };
-    local.iter().map(|p| iso * p).collect()
-}
-
-fn robot_circles(robot: &RobotModel, poses: &LinkPoses, axes: (usize, usize)) -> Vec<Shape2> {
-    let mut out = Vec::new();
-    for l in 0..robot.links().len() {
-        let w = poses.world_from_link(l);
-        for s in &robot.links()[l].shapes {
-            let (c, r) = s.bounding_sphere_in_link();
-            let c = w * c;
-            out.push(Shape2::Circle { centre: (c[axes.0], c[axes.1]), radius: r });
-        }
-    }
-    out
-}
-
-/// Draws the top (x–y) and side (x–z) views of a problem.
-pub fn render(p: &Problem, robot: &RobotModel, out: &Path) -> Result<()> {
-    render_with(p, robot, out, &[])
-}
-
-/// A path drawn over the scene views: its tip trace (base frame, m), legend label and colour.
-pub struct Trace {
-    /// Legend label.
-    pub label: String,
-    /// RGB colour.
-    pub color: (u8, u8, u8),
-    /// Tip positions.
-    pub points: Vec<[f64; 3]>,
-}
-
-/// [`render`] with tip traces of paths drawn on top.
-pub fn render_with(p: &Problem, robot: &RobotModel, out: &Path, traces: &[Trace]) -> Result<()> {
-    let mut poses_start = robot.new_poses();
-    let mut poses_goal = robot.new_poses();
-    robot.fk(&p.start, &mut poses_start)?;
-    robot.fk(&p.goal, &mut poses_goal)?;
-    let view = |title: &str, axes: (usize, usize), ylab: &str| {
-        let poly =
-            |o: &Obstacle| Shape2::Polygon(hull2(outline_points(o).iter().map(|q| (q[axes.0], q[axes.1])).collect()));
-        View {
-            title: title.into(),
-            x_label: "x (m, robot base frame)".into(),
-            y_label: ylab.into(),
-            layers: vec![
-                Layer {
-                    label: "table (noise-free)".into(),
-                    color: (120, 85, 60),
-                    fill_alpha: 0.25,
-                    shapes: p.noise_free.iter().map(poly).collect(),
-                },
-                Layer {
-                    label: "true objects (hidden from the planner)".into(),
-                    color: (40, 40, 40),
-                    fill_alpha: 0.0,
-                    shapes: p.true_geometry.iter().map(poly).collect(),
-                },
-                Layer {
-                    label: format!(
-                        "sensed spheres ({}, σ = {} cm)",
-                        p.sensed_spheres.len(),
-                        100.0 * p.sensing.sigma_m()
-                    ),
-                    color: (31, 119, 180),
-                    fill_alpha: 0.2,
-                    shapes: p
-                        .sensed_spheres
-                        .iter()
-                        .map(|s| Shape2::Circle { centre: (s.centre[axes.0], s.centre[axes.1]), radius: s.radius_m })
-                        .collect(),
-                },
-                Layer {
-                    label: "robot at start".into(),
-                    color: (44, 160, 44),
-                    fill_alpha: 0.15,
-                    shapes: robot_circles(robot, &poses_start, axes),
-                },
-                Layer {
-                    label: "robot at goal".into(),
-                    color: (214, 39, 40),
-                    fill_alpha: 0.15,
-                    shapes: robot_circles(robot, &poses_goal, axes),
-                },
-            ]
-            .into_iter()
-            .chain(traces.iter().map(|t| Layer {
-                label: t.label.clone(),
-                color: t.color,
-                fill_alpha: 0.0,
-                shapes: vec![Shape2::Polyline(t.points.iter().map(|q| (q[axes.0], q[axes.1])).collect())],
-            }))
-            .collect(),
-        }
-    };
-    let views = [view(&format!("{}: top view", p.name), (0, 1), "y (m)"), view("side view", (0, 2), "z (m)")];
-    plot_views(out, &views, 1600, 800)?;
     Ok(())
 }

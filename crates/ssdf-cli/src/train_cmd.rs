@@ -19,6 +19,7 @@ use crate::robot_cmd::RobotArgs;
 ///          ssdf train --data data/focus --out models/ft --init-from models/fetch-paper --link-weight gripper_link=4
 ///          ssdf train --data data/focus --out models/ft --init-from models/fetch-paper --far-weight 0.1 --far-distance 0.2
 #[derive(Args)]
+#[command(verbatim_doc_comment)]
 pub struct TrainArgs {
     /// Architecture: link-frame (one small network per link on the point in the link's frame,
     /// the exact kinematics in front; trains from the robot's geometry, no dataset) or paper

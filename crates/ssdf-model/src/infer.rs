@@ -191,7 +191,7 @@ enum Arch {
 
 /// Most rows per parallel chunk: a planner's call of ~360 rows runs as two chunks of 180, and the
 /// matrix products run more efficiently on taller blocks (per-row cost 4.7 → 3.3 µs from 128 to
-/// 512 rows; docs/RESULTS.md point 5).
+/// 512 rows; `docs/history.md`).
 const CHUNK: usize = 256;
 
 /// Rows per parallel chunk: at most [`CHUNK`], and a chunk count that is a multiple of the

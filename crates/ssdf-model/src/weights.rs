@@ -63,7 +63,7 @@ impl StochasticSdfNet {
     }
 
     /// Writes the weights as safetensors (atomically: temporary file, then rename); returns
-    /// the written bytes' [`bytes_fnv64`].
+    /// the written bytes' `bytes_fnv64`.
     pub fn save(&self, path: &Path) -> Result<String, ModelError> {
         let bytes = to_safetensors(&self.named_tensors())?;
         write_atomic(path, &bytes)?;

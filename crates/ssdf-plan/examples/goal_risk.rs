@@ -32,14 +32,17 @@ fn main() {
         };
         // A "path" that sits at the goal: the steps only hold the pose and trade risk.
         let out = plan_safe(
-            &robot,
-            &model,
-            &p.sphere_list(),
-            p.sensing.sigma_m(),
-            &p.noise_free,
-            &[p.goal.clone(), p.goal.clone()],
-            tip,
-            &goal_pose,
+            &ssdf_plan::AlgRun {
+                robot: &robot,
+                model: &model,
+                certifier: None,
+                spheres: &p.sphere_list(),
+                sensing_sigma_m: p.sensing.sigma_m(),
+                noise_free: &p.noise_free,
+                candidate: &[p.goal.clone(), p.goal.clone()],
+                tip,
+                goal_pose: &goal_pose,
+            },
             &s,
         );
         let r = &out.waypoint_risk;

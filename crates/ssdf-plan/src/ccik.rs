@@ -36,7 +36,7 @@
 //! * Measured on paper problems 0, 21 and 43 (network, whole plans): the three together cut
 //!   the CCIK's Newton steps per plan by ~45 % (5527 → 3096 on problem 21) with the same paths
 //!   (Δq to 1e-5 rad); with the n = 8 Hessian on fixed-size arrays (the same sums, bit for
-//!   bit), CCIK time per plan 0.25 → 0.13 s on problem 21 (`docs/RESULTS.md` point 5).
+//!   bit), CCIK time per plan 0.25 → 0.13 s on problem 21 (`docs/history.md`).
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -117,8 +117,7 @@ pub struct CcikSettings {
     pub working_set_tail: f64,
     /// After each centring of phase 2, step along the central path's tangent to its predicted
     /// point at the next barrier weight (where that lowers the next barrier objective) before
-    /// centring again. Default true: the same optimum in fewer Newton steps (`docs/RESULTS.md`
-    /// point 5).
+    /// centring again. Default true: the same optimum in fewer Newton steps.
     pub predictor: bool,
 }
 

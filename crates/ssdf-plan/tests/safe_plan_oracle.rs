@@ -95,6 +95,29 @@ fn safe_problem<'a>(
     }
 }
 
+/// The run of Alg. 1 along `candidate` on `p`'s sensed spheres, σ and table, without a certifier.
+fn alg_run<'a>(
+    robot: &'a RobotModel,
+    model: &'a dyn ssdf_model::DistanceModel,
+    p: &'a ssdf_scene::Problem,
+    spheres: &'a [([f64; 3], f64)],
+    candidate: &'a [Vec<f64>],
+    tip: usize,
+    goal_pose: &'a nalgebra::Isometry3<f64>,
+) -> ssdf_plan::AlgRun<'a> {
+    ssdf_plan::AlgRun {
+        robot,
+        model,
+        certifier: None,
+        spheres,
+        sensing_sigma_m: p.sensing.sigma_m(),
+        noise_free: &p.noise_free,
+        candidate,
+        tip,
+        goal_pose,
+    }
+}
+
 /// Monte-Carlo risk of `path` on `p`'s sensed spheres (an estimate independent of the planner).
 fn mc(robot: &RobotModel, p: &ssdf_scene::Problem, path: &[Vec<f64>], samples: usize) -> ssdf_risk::RiskEstimate {
     let s = RiskSettings { samples, ..Default::default() };
@@ -125,7 +148,7 @@ fn oracle_plan_reaches_goal_within_budget() {
     // Keep the two objects farthest from the can: a feasible but non-trivial set.
     let Setup { robot, p, spheres, cand, oracle, tip, goal_pose } = setup(2, |o| o == "Object1" || o == "Object5");
     let s = SafePlanSettings::default();
-    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s);
     assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
     assert!(out.final_position_error_m <= s.goal_position_tolerance_m);
     assert!(out.final_orientation_error_rad <= s.goal_orientation_tolerance_rad);
@@ -160,7 +183,7 @@ fn chain_bound_covers_monte_carlo_and_beats_per_waypoint_sums() {
         risk_accounting: ssdf_plan::RiskAccounting::Chain,
         ..Default::default()
     };
-    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s);
     assert!(out.risk_bound <= s.risk_budget + 1e-12);
     assert!((out.waypoint_risk.iter().sum::<f64>() - out.risk_bound).abs() < 1e-12);
     assert_deterministically_valid(&robot, &p, &out.path);
@@ -236,7 +259,7 @@ fn steps_never_cross_the_table() {
         risk_accounting: ssdf_plan::RiskAccounting::Chain,
         ..Default::default()
     };
-    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s);
     assert!(out.path.len() > 20, "the plan must get going: {:?}", out.status);
     assert_deterministically_valid(&robot, &p, &out.path);
     let mc = mc(&robot, &p, &out.path, 5000);
@@ -261,12 +284,11 @@ fn reverse_plan_runs_from_the_start_to_the_goal_within_its_bound() {
         ..Default::default()
     };
     let forward = settings(ssdf_plan::PlanDirection::Forward);
-    let fwd =
-        plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &forward);
+    let fwd = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &forward);
     assert_ne!(fwd.status, SafePlanStatus::Solved, "forward was expected to fail on this candidate");
     assert!(!fwd.reversed);
     let s = settings(ssdf_plan::PlanDirection::Reverse);
-    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s);
     assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
     assert!(out.reversed);
     assert_eq!(out.path.first().unwrap(), &p.start, "a reversed path must begin at the start");
@@ -285,14 +307,7 @@ fn reverse_plan_runs_from_the_start_to_the_goal_within_its_bound() {
     assert!(mc.ci95[0] <= out.risk_bound, "MC risk {:?} above the bound {}", mc, out.risk_bound);
     // Both directions: the reversed run is solved, so it is the one returned.
     let both = plan_safe(
-        &robot,
-        &oracle,
-        &spheres,
-        p.sensing.sigma_m(),
-        &p.noise_free,
-        &cand,
-        tip,
-        &goal_pose,
+        &alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose),
         &settings(ssdf_plan::PlanDirection::Both),
     );
     assert_eq!(both.path, out.path);
@@ -314,8 +329,7 @@ fn goal_steps_move_the_tip_at_most_the_step_limit() {
             max_goal_steps: 12,
             ..Default::default()
         };
-        let out =
-            plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &only_start, tip, &goal_pose, &s);
+        let out = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &only_start, tip, &goal_pose), &s);
         let mut poses = robot.new_poses();
         let at: Vec<_> = out
             .path
@@ -370,7 +384,7 @@ oracle_double!(
     |out| out.mean.iter_mut().for_each(|m| *m += 0.03)
 );
 
-/// `plan_safe_certified`: planning with a model that overstates every distance by 3 cm
+/// A certifier (`AlgRun::certifier`): planning with a model that overstates every distance by 3 cm
 /// (1.5 σ) yields a bound far below the path's Monte-Carlo risk; the same model certified by
 /// the exact geometry returns a path whose bound covers its Monte-Carlo risk (an independent
 /// estimate) and stays within Δ.
@@ -383,18 +397,20 @@ fn exact_certification_keeps_the_bound_of_an_optimistic_model() {
         ..Default::default()
     };
     let biased = Optimistic(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
-    let alone = plan_safe(&robot, &biased, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let alone = plan_safe(&alg_run(&robot, &biased, &p, &spheres, &cand, tip, &goal_pose), &s);
     let mc_alone = mc(&robot, &p, &alone.path, 8000);
-    let certified = ssdf_plan::plan_safe_certified(
-        &robot,
-        &biased,
-        Some(&oracle),
-        &spheres,
-        p.sensing.sigma_m(),
-        &p.noise_free,
-        &cand,
-        tip,
-        &goal_pose,
+    let certified = ssdf_plan::plan_safe(
+        &ssdf_plan::AlgRun {
+            robot: &robot,
+            model: &biased,
+            certifier: Some(&oracle),
+            spheres: &spheres,
+            sensing_sigma_m: p.sensing.sigma_m(),
+            noise_free: &p.noise_free,
+            candidate: &cand,
+            tip,
+            goal_pose: &goal_pose,
+        },
         &s,
     );
     let mc_cert = mc(&robot, &p, &certified.path, 8000);
@@ -437,7 +453,7 @@ fn failures_name_their_reason_and_keep_the_bound() {
             direction: ssdf_plan::PlanDirection::Reverse,
             ..Default::default()
         };
-        let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+        let out = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s);
         // The run's first waypoint (reversed: the goal configuration, the path's last) is
         // charged whatever its own risk; nothing after it may break Δ.
         let own = *out.waypoint_risk.last().unwrap();
@@ -472,12 +488,12 @@ fn geometry_normals_equal_the_exact_models_own() {
         ..Default::default()
     };
     assert_eq!(base.chain_normals, ssdf_plan::ChainNormals::Geometry);
-    let geo = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
+    let geo = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &base);
     let s = SafePlanSettings { chain_normals: ssdf_plan::ChainNormals::Model, ..base.clone() };
-    let model = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let model = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s);
     // And a bound that does depend on the normals: without parents (Boole) it is larger.
     let s = SafePlanSettings { risk_accounting: ssdf_plan::RiskAccounting::Boole, ..base.clone() };
-    let boole = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let boole = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s);
     eprintln!(
         "geometry normals: {:?} bound {:.6} ({} waypoints); model normals: {:?} bound {:.6}; Boole: {:?} bound {:.6}",
         geo.status,
@@ -528,7 +544,7 @@ oracle_double!(
     }
 );
 
-/// `StepGradient::Rigid` (the default until point 4(m) of docs/RESULTS.md) builds each step's ∂μ/∂q from the model's spatial
+/// `StepGradient::Rigid` (the default until `docs/history.md`) builds each step's ∂μ/∂q from the model's spatial
 /// gradient and the robot's kinematics, −n̂ᵀJ_link(x). Given exact ∇ₓμ and nothing else, it
 /// must reproduce the plan that the oracle's own analytic ∂d/∂q gives (an independent code
 /// path, checked against finite differences in q in `oracle.rs`): the same path and bound.
@@ -544,12 +560,11 @@ fn rigid_step_gradient_equals_the_exact_one() {
         step_gradient: ssdf_plan::StepGradient::Model,
         ..Default::default()
     };
-    let exact = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
+    let exact = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &base);
     let spatial = SpatialOnly(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
     let s = SafePlanSettings { step_gradient: ssdf_plan::StepGradient::Rigid, ..base.clone() };
-    let rigid = plan_safe(&robot, &spatial, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
-    let blind =
-        plan_safe(&robot, &spatial, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
+    let rigid = plan_safe(&alg_run(&robot, &spatial, &p, &spheres, &cand, tip, &goal_pose), &s);
+    let blind = plan_safe(&alg_run(&robot, &spatial, &p, &spheres, &cand, tip, &goal_pose), &base);
     eprintln!(
         "exact ∂d/∂q: {:?} bound {:.6} ({} waypoints); rigid from ∇ₓμ: {:?} bound {:.6} ({}); zero ∂μ/∂q: {:?} bound {:.6} ({})",
         exact.status,
@@ -604,10 +619,10 @@ fn geometry_step_gradient_equals_the_exact_one() {
         ..Default::default()
     };
     assert_eq!(SafePlanSettings::default().step_gradient, ssdf_plan::StepGradient::Geometry);
-    let exact = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
+    let exact = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &base);
     let values = ValuesOnly(OracleDistance::new(robot.clone(), p.sensing.sigma_m()));
     let s = SafePlanSettings { step_gradient: ssdf_plan::StepGradient::Geometry, ..base.clone() };
-    let geometry = plan_safe(&robot, &values, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let geometry = plan_safe(&alg_run(&robot, &values, &p, &spheres, &cand, tip, &goal_pose), &s);
     eprintln!(
         "exact ∂d/∂q: {:?} bound {:.6} ({} waypoints); geometry normals: {:?} bound {:.6} ({})",
         exact.status,
@@ -683,18 +698,7 @@ fn concurrent_attempts_equal_sequential_ones() {
                 risk_weight: s.risk_weight * ssdf_plan::ATTEMPT_RISK_WEIGHT_SCALES[k % 2],
                 ..s.clone()
             };
-            let out = ssdf_plan::plan_safe_certified(
-                &robot,
-                &oracle,
-                None,
-                &spheres,
-                p.sensing.sigma_m(),
-                &p.noise_free,
-                &cand.path,
-                tip,
-                &goal_pose,
-                &sk,
-            );
+            let out = ssdf_plan::plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand.path, tip, &goal_pose), &sk);
             failures.extend(out.failure);
             let solved = out.status == SafePlanStatus::Solved;
             let key = |o: &ssdf_plan::SafePlanOutcome| (o.reversed, o.final_position_error_m);
@@ -746,12 +750,12 @@ fn sensing_sigma_replaces_the_models_sigma_everywhere() {
         ..Default::default()
     };
     assert_eq!(base.pair_sigma, ssdf_plan::PairSigma::Model);
-    let exact = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
+    let exact = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &base);
     let wide = WideSigma(OracleDistance::new(robot.clone(), sigma));
-    let own = plan_safe(&robot, &wide, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &base);
+    let own = plan_safe(&alg_run(&robot, &wide, &p, &spheres, &cand, tip, &goal_pose), &base);
     let s = SafePlanSettings { pair_sigma: ssdf_plan::PairSigma::Sensing { sigma_m: sigma }, ..base.clone() };
     assert!(s.validate().is_ok());
-    let sensed = plan_safe(&robot, &wide, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let sensed = plan_safe(&alg_run(&robot, &wide, &p, &spheres, &cand, tip, &goal_pose), &s);
     eprintln!(
         "exact: {:?} bound {:.6}; model σ × 1.5: {:?} bound {:.6}; sensing σ: {:?} bound {:.6}",
         exact.status, exact.risk_bound, own.status, own.risk_bound, sensed.status, sensed.risk_bound
@@ -788,7 +792,7 @@ fn bound_covers_a_sphere_near_the_base() {
     let start_mc = mc(&robot, &p, std::slice::from_ref(&p.start), 20_000);
     assert!(start_mc.ci95[0] > 0.01, "the sphere at the base must carry risk at the start: {start_mc:?}");
     let s = SafePlanSettings { risk_accounting: ssdf_plan::RiskAccounting::Chain, ..Default::default() };
-    let out = plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s);
+    let out = plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s);
     assert_eq!(out.status, SafePlanStatus::Solved, "{:?} at step {:?}", out.status, out.failed_step);
     let mc = mc(&robot, &p, &out.path, 20_000);
     eprintln!(
@@ -871,7 +875,7 @@ fn bound_covers_the_states_between_waypoints() {
             bound_states,
             ..Default::default()
         };
-        plan_safe(&robot, &oracle, &spheres, p.sensing.sigma_m(), &p.noise_free, &cand, tip, &goal_pose, &s)
+        plan_safe(&alg_run(&robot, &oracle, &p, &spheres, &cand, tip, &goal_pose), &s)
     };
     let waypoints = plan(ssdf_plan::BoundStates::Waypoints);
     let mc_w = mc(&robot, &p, &waypoints.path, 20_000);

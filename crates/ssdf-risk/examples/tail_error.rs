@@ -1,6 +1,6 @@
 //! Diagnostic: how the network's errors inflate the Gaussian tails that the planner's bound
 //! sums, at the planner's own query points, and whether averaging the network over the robot's
-//! exact symmetries lowers them (`docs/RESULTS.md` point 4(k)).
+//! exact symmetries lowers them (`docs/history.md`).
 //!
 //! Reads path files (`ssdf plan --out`; the problem of the same file name in PROBLEM_DIR) and,
 //! at every waypoint, takes the (link, sensed sphere) pairs whose true centre distance is 0–15

@@ -30,7 +30,8 @@ pub use clearance::ClearanceField;
 pub use error::RobotError;
 pub use geometry::{CollisionShape, ConvexHull, Geometry};
 pub use model::{
-    Joint, JointKind, JointLimits, Link, LinkPoses, RobotModel, RobotSummary, SelfCollisionReport, MAX_CONTINUOUS_RAD,
+    Joint, JointKind, JointLimits, JointSummary, Link, LinkPoses, LinkSummary, RobotModel, RobotSummary,
+    SelfCollisionReport, MAX_CONTINUOUS_RAD,
 };
 pub use urdf::UrdfOptions;
 

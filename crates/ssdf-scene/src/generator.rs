@@ -18,7 +18,7 @@ use ssdf_robot::RobotModel;
 
 use crate::collision::CollisionWorld;
 use crate::covering::{cover, CoveringSettings};
-use crate::ik::{solve_ik, IkSettings};
+use crate::ik::{solve_ik, IkOutcome, IkSettings};
 use crate::primitives::{Obstacle, Pose, Primitive};
 use crate::problem::{GoalPose, Problem, RobotSpec, SensedSphere, SensingModel};
 
@@ -205,6 +205,71 @@ fn normal_tail(x: f64) -> f64 {
 /// Monte-Carlo estimator in `ssdf-risk` is the reference).
 pub fn state_risk_estimate(robot: &RobotModel, q: &[f64], spheres: &[([f64; 3], f64)], sigma_m: f64) -> f64 {
     1.0 - state_sphere_risks(robot, q, spheres, sigma_m).iter().map(|p| 1.0 - p).product::<f64>()
+}
+
+/// What [`least_risky_goal`] searches: a tip pose among obstacles, from a start configuration.
+pub struct GoalSearch<'a> {
+    /// The robot.
+    pub robot: &'a RobotModel,
+    /// The tip link whose pose is the goal.
+    pub tip: usize,
+    /// The tip's target pose (base frame).
+    pub target: &'a Isometry3<f64>,
+    /// The collision world every solution must be free in.
+    pub world: &'a CollisionWorld,
+    /// The start configuration: the first IK solve starts there, the others at random ones.
+    pub start: &'a [f64],
+    /// The sensed spheres (observed centre, radius m) whose risk ranks the solutions.
+    pub spheres: &'a [([f64; 3], f64)],
+    /// Sensing σ of the centres (m).
+    pub sigma_m: f64,
+    /// IK solves (at least one).
+    pub candidates: usize,
+    /// IK settings.
+    pub ik: &'a IkSettings,
+    /// Stop early once a solution's estimated risk is at most this.
+    pub good_enough: Option<f64>,
+}
+
+/// Result of [`least_risky_goal`].
+pub struct GoalChoice {
+    /// The least risky collision-free solution and its [`state_risk_estimate`].
+    pub best: Option<(f64, Vec<f64>)>,
+    /// The smallest position error (m) any solve reached.
+    pub closest_position_m: f64,
+    /// The smallest orientation error (rad) any solve reached.
+    pub closest_orientation_rad: f64,
+    /// The last solve's outcome (for the reason when none succeeded).
+    pub last: Option<IkOutcome>,
+}
+
+/// The goal configuration for a tip pose: the least risky ([`state_risk_estimate`]) of up to
+/// `candidates` collision-free IK solutions (the generator's and `ssdf scene from-cloud`'s rule).
+pub fn least_risky_goal<R: Rng + ?Sized>(s: &GoalSearch, rng: &mut R) -> GoalChoice {
+    let mut choice = GoalChoice {
+        best: None,
+        closest_position_m: f64::INFINITY,
+        closest_orientation_rad: f64::INFINITY,
+        last: None,
+    };
+    for c in 0..s.candidates.max(1) {
+        let init = (c == 0).then_some(s.start);
+        let out = solve_ik(s.robot, s.tip, s.target, Some(s.world), init, s.ik, rng);
+        choice.closest_position_m = choice.closest_position_m.min(out.position_error_m);
+        choice.closest_orientation_rad = choice.closest_orientation_rad.min(out.orientation_error_rad);
+        if let Some(q) = out.q.clone() {
+            let risk = state_risk_estimate(s.robot, &q, s.spheres, s.sigma_m);
+            if choice.best.as_ref().is_none_or(|(b, _)| risk < *b) {
+                choice.best = Some((risk, q));
+            }
+        }
+        let done = choice.best.as_ref().is_some_and(|(b, _)| s.good_enough.is_some_and(|g| *b <= g));
+        choice.last = Some(out);
+        if done {
+            break;
+        }
+    }
+    choice
 }
 
 /// [`state_risk_estimate`] for the given links at the given poses only (a lower bound of the
@@ -401,23 +466,23 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
             last_reason = "start in collision".into();
             continue;
         }
-        let mut best: Option<(f64, Vec<f64>)> = None;
-        let mut last_out = None;
-        for c in 0..settings.goal_candidates.max(1) {
-            let init = if c == 0 { Some(&start[..]) } else { None };
-            let out = solve_ik(robot, tip, &target, Some(&world), init, &settings.ik, &mut rng);
-            if let Some(q) = out.q.clone() {
-                let risk = state_risk_estimate(robot, &q, &sphere_list, settings.sigma_m);
-                if best.as_ref().is_none_or(|(b, _)| risk < *b) {
-                    best = Some((risk, q));
-                }
-            }
-            // Good enough: stop drawing candidates.
-            if best.as_ref().is_some_and(|(b, _)| settings.max_goal_risk.is_some_and(|m| *b <= 0.1 * m)) {
-                break;
-            }
-            last_out = Some(out);
-        }
+        let choice = least_risky_goal(
+            &GoalSearch {
+                robot,
+                tip,
+                target: &target,
+                world: &world,
+                start: &start,
+                spheres: &sphere_list,
+                sigma_m: settings.sigma_m,
+                candidates: settings.goal_candidates,
+                ik: &settings.ik,
+                good_enough: settings.max_goal_risk.map(|m| 0.1 * m),
+            },
+            &mut rng,
+        );
+        let best = choice.best;
+        let last_out = choice.last;
         if let (Some((risk, _)), Some(max)) = (&best, settings.max_goal_risk) {
             if *risk > max {
                 last_reason = format!("goal state's estimated collision probability {risk:.3} > {max}");

@@ -21,8 +21,8 @@ pub use collision::{densify, segment_steps, CollisionWorld, Contact, MOTION_RESO
 pub use covering::{cover, Covering, CoveringSettings};
 pub use error::SceneError;
 pub use generator::{
-    from_mbm, generate, link_clearance, nominal_scene, sense, state_risk_estimate, state_sphere_risks, GenerateOutcome,
-    GeneratorSettings, StartKind,
+    from_mbm, generate, least_risky_goal, link_clearance, nominal_scene, sense, state_risk_estimate,
+    state_sphere_risks, GenerateOutcome, GeneratorSettings, GoalChoice, GoalSearch, StartKind,
 };
 pub use ik::{solve_ik, IkOutcome, IkSettings, IkStatus};
 pub use primitives::{Obstacle, Pose, Primitive};
