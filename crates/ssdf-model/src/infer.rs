@@ -279,7 +279,8 @@ impl NeuralSdf {
         match &self.config.last_epoch {
             None => fmt("records no trained epoch (config.json has no last_epoch): train it first".into()),
             Some(e) if e.val_mean_mae_m.is_nan() || e.val_mean_mae_m > max_mae_m => fmt(format!(
-                "its recorded validation error of μ is {:.1} mm (epoch {}), above the {:.0} mm a planning model may                  have: its risk bounds would not mean anything (train it longer; `--allow-inaccurate-model` plans                  with it anyway)",
+                "its recorded validation error of μ is {:.1} mm (epoch {}), above the {:.0} mm a planning model may have: its risk bounds would \
+                 not mean anything (train it longer; `--allow-inaccurate-model` plans with it anyway)",
                 e.val_mean_mae_m * 1e3,
                 e.epoch,
                 max_mae_m * 1e3

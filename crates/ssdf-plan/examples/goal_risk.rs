@@ -33,15 +33,17 @@ fn main() {
         // A "path" that sits at the goal: the steps only hold the pose and trade risk.
         let out = plan_safe(
             &ssdf_plan::AlgRun {
-                robot: &robot,
-                model: &model,
-                certifier: None,
-                spheres: &p.sphere_list(),
-                sensing_sigma_m: p.sensing.sigma_m(),
-                noise_free: &p.noise_free,
+                scene: ssdf_plan::PlanScene {
+                    robot: &robot,
+                    model: &model,
+                    certifier: None,
+                    spheres: &p.sphere_list(),
+                    sensing_sigma_m: p.sensing.sigma_m(),
+                    noise_free: &p.noise_free,
+                    tip,
+                    goal_pose: &goal_pose,
+                },
                 candidate: &[p.goal.clone(), p.goal.clone()],
-                tip,
-                goal_pose: &goal_pose,
             },
             &s,
         );

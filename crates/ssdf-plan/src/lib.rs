@@ -21,9 +21,10 @@ pub use chain::{bvn_upper, ChainBound, ChainEvent, PendingWaypoint};
 pub use error::PlanError;
 pub use hierarchical::{
     attempt_settings, candidate_world, densify, endpoint_bounds, plan_safe, plan_safe_candidates, AlgRun, BoundStates,
-    CandidateOptions, CandidatesOutcome, ChainNormals, PairSigma, PlanDirection, RiskAccounting, SafePlanFailure,
-    SafePlanOutcome, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient, ATTEMPT_APPROACH_SCALES,
-    ATTEMPT_RISK_WEIGHT_SCALES, CANDIDATES_DEFAULT, CANDIDATE_INFLATION_DEFAULT, GOAL_STEP_M, GOAL_STEP_RAD,
+    CandidateOptions, CandidatesOutcome, ChainNormals, PairSigma, PlanDirection, PlanScene, RiskAccounting,
+    SafePlanFailure, SafePlanOutcome, SafePlanProblem, SafePlanSettings, SafePlanStatus, StepGradient,
+    ATTEMPT_APPROACH_SCALES, ATTEMPT_RISK_WEIGHT_SCALES, CANDIDATES_DEFAULT, CANDIDATE_INFLATION_DEFAULT, GOAL_STEP_M,
+    GOAL_STEP_RAD,
 };
 pub use oracle::OracleDistance;
 pub use planner::{Certify, DistanceSource, PlanMethod, PlanReport, PlannerConfig, SafePlanner, SigmaSource};

@@ -23,7 +23,7 @@ use ssdf_robot::RobotModel;
 use ssdf_scene::{CollisionWorld, Problem};
 
 use crate::hierarchical::{
-    candidate_world, plan_safe_candidates, CandidateOptions, PairSigma, PlanDirection, SafePlanProblem,
+    candidate_world, plan_safe_candidates, CandidateOptions, PairSigma, PlanDirection, PlanScene, SafePlanProblem,
     SafePlanSettings, SafePlanStatus, CANDIDATE_INFLATION_DEFAULT,
 };
 use crate::{path_length, rrt_connect, ApproachSettings, PlanError, RrtSettings, WholeRobotModel};
@@ -436,17 +436,19 @@ impl SafePlanner {
         r.step_gradient = Some(snake(&settings.step_gradient));
         r.sigma_source = Some(snake(&c.sigma_source));
         let problem = SafePlanProblem {
-            robot,
-            model,
-            certifier: certifier.as_ref().map(|m| m as &dyn DistanceModel),
-            spheres: &spheres,
-            sensing_sigma_m: sigma,
-            noise_free: &p.noise_free,
+            scene: PlanScene {
+                robot,
+                model,
+                certifier: certifier.as_ref().map(|m| m as &dyn DistanceModel),
+                spheres: &spheres,
+                sensing_sigma_m: sigma,
+                noise_free: &p.noise_free,
+                tip,
+                goal_pose: &goal_pose,
+            },
             world: &world,
             start: &p.start,
             goal: &p.goal,
-            tip,
-            goal_pose: &goal_pose,
         };
         let approach =
             (c.approach_m > 0.0).then(|| ApproachSettings { distance_m: c.approach_m, ..Default::default() });

@@ -81,15 +81,29 @@ fn safe_problem<'a>(
     goal_pose: &'a nalgebra::Isometry3<f64>,
 ) -> ssdf_plan::SafePlanProblem<'a> {
     ssdf_plan::SafePlanProblem {
+        scene: scene(robot, model, p, spheres, tip, goal_pose),
+        world,
+        start: &p.start,
+        goal: &p.goal,
+    }
+}
+
+/// `p`'s sensed spheres, σ and table with `model` and the tip's goal, without a certifier.
+fn scene<'a>(
+    robot: &'a RobotModel,
+    model: &'a dyn ssdf_model::DistanceModel,
+    p: &'a ssdf_scene::Problem,
+    spheres: &'a [([f64; 3], f64)],
+    tip: usize,
+    goal_pose: &'a nalgebra::Isometry3<f64>,
+) -> ssdf_plan::PlanScene<'a> {
+    ssdf_plan::PlanScene {
         robot,
         model,
         certifier: None,
         spheres,
         sensing_sigma_m: p.sensing.sigma_m(),
         noise_free: &p.noise_free,
-        world,
-        start: &p.start,
-        goal: &p.goal,
         tip,
         goal_pose,
     }
@@ -105,17 +119,7 @@ fn alg_run<'a>(
     tip: usize,
     goal_pose: &'a nalgebra::Isometry3<f64>,
 ) -> ssdf_plan::AlgRun<'a> {
-    ssdf_plan::AlgRun {
-        robot,
-        model,
-        certifier: None,
-        spheres,
-        sensing_sigma_m: p.sensing.sigma_m(),
-        noise_free: &p.noise_free,
-        candidate,
-        tip,
-        goal_pose,
-    }
+    ssdf_plan::AlgRun { scene: scene(robot, model, p, spheres, tip, goal_pose), candidate }
 }
 
 /// Monte-Carlo risk of `path` on `p`'s sensed spheres (an estimate independent of the planner).
@@ -401,15 +405,11 @@ fn exact_certification_keeps_the_bound_of_an_optimistic_model() {
     let mc_alone = mc(&robot, &p, &alone.path, 8000);
     let certified = ssdf_plan::plan_safe(
         &ssdf_plan::AlgRun {
-            robot: &robot,
-            model: &biased,
-            certifier: Some(&oracle),
-            spheres: &spheres,
-            sensing_sigma_m: p.sensing.sigma_m(),
-            noise_free: &p.noise_free,
+            scene: ssdf_plan::PlanScene {
+                certifier: Some(&oracle),
+                ..scene(&robot, &biased, &p, &spheres, tip, &goal_pose)
+            },
             candidate: &cand,
-            tip,
-            goal_pose: &goal_pose,
         },
         &s,
     );

@@ -2,9 +2,10 @@
 
 use super::*;
 
-/// One run of Alg. 1: the robot, the distance model, the scene and the candidate.
+/// What every run of Alg. 1 on one problem shares: the robot, the distance model(s), the
+/// sensed and noise-free obstacles, and the tip's goal.
 #[derive(Clone, Copy)]
-pub struct AlgRun<'a> {
+pub struct PlanScene<'a> {
     /// The robot.
     pub robot: &'a RobotModel,
     /// The stochastic distance model that linearises the CCIK steps (Prob. 2's μ, σ, ∂μ/∂q).
@@ -21,12 +22,19 @@ pub struct AlgRun<'a> {
     pub sensing_sigma_m: f64,
     /// Noise-free obstacles (the table).
     pub noise_free: &'a [Obstacle],
-    /// A collision-free candidate path from the start to the goal configuration.
-    pub candidate: &'a [Vec<f64>],
     /// The tip link whose pose Alg. 1 tracks.
     pub tip: usize,
     /// The tip's target pose at the end.
     pub goal_pose: &'a Isometry3<f64>,
+}
+
+/// One run of Alg. 1: the scene and the candidate it follows.
+#[derive(Clone, Copy)]
+pub struct AlgRun<'a> {
+    /// The robot, models, obstacles and goal.
+    pub scene: PlanScene<'a>,
+    /// A collision-free candidate path from the start to the goal configuration.
+    pub candidate: &'a [Vec<f64>],
 }
 
 /// Runs Alg. 1 once along `run.candidate` (in `settings.direction`).
@@ -78,7 +86,11 @@ pub(super) struct AlgInputs<'a> {
 /// One run of Alg. 1 in one direction ([`PlanDirection`]).
 pub(super) fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcome {
     let AlgInputs {
-        run: AlgRun { robot, model, certifier, spheres, sensing_sigma_m, noise_free, candidate, tip, goal_pose },
+        run:
+            AlgRun {
+                scene: PlanScene { robot, model, certifier, spheres, sensing_sigma_m, noise_free, tip, goal_pose },
+                candidate,
+            },
         settings,
         cancel,
     } = *inputs;
@@ -92,7 +104,7 @@ pub(super) fn plan_safe_one(inputs: &AlgInputs, reverse: bool) -> SafePlanOutcom
     let certifier: Option<&dyn DistanceModel> = whole_cert.as_ref().map(|w| w as &dyn DistanceModel).or(certifier);
     let new_planner = |model| Planner::new(robot, model, spheres, noise_free, settings);
     let mut planner = new_planner(model);
-    // The certifier's own evaluations settle the ledger (see [`AlgRun::certifier`]).
+    // The certifier's own evaluations settle the ledger (see [`PlanScene::certifier`]).
     let mut cert_planner = certifier.map(new_planner);
     let certified = cert_planner.is_some();
     let mut way = densify(candidate, settings.waypoint_spacing_rad);

@@ -3,32 +3,17 @@
 
 use super::*;
 
-/// The problem [`plan_safe_candidates`] plans: robot, distance model, scene, endpoints.
+/// The problem [`plan_safe_candidates`] plans: the scene, the candidates' world, the endpoints.
 #[derive(Clone, Copy)]
 pub struct SafePlanProblem<'a> {
-    /// The robot.
-    pub robot: &'a RobotModel,
-    /// The stochastic distance model (network or oracle).
-    pub model: &'a dyn DistanceModel,
-    /// Settles the risk ledger instead of `model` where given ([`AlgRun::certifier`]).
-    pub certifier: Option<&'a dyn DistanceModel>,
-    /// Sensed spheres (observed centre in the world, radius m).
-    pub spheres: &'a [([f64; 3], f64)],
-    /// The sensing σ of the spheres' centres (m, the problem's `sensing.sigma_m`): the links the
-    /// model does not cover are bounded from the exact geometry with it ([`crate::whole_robot`]).
-    pub sensing_sigma_m: f64,
-    /// Noise-free obstacles (the table).
-    pub noise_free: &'a [Obstacle],
+    /// The robot, models, obstacles and goal pose.
+    pub scene: PlanScene<'a>,
     /// The candidate planner's collision world (sensed spheres at the candidate inflation).
     pub world: &'a ssdf_scene::CollisionWorld,
     /// Start configuration (planning group).
     pub start: &'a [f64],
     /// Goal configuration.
     pub goal: &'a [f64],
-    /// The tip link whose pose Alg. 1 tracks.
-    pub tip: usize,
-    /// The goal pose of the tip.
-    pub goal_pose: &'a Isometry3<f64>,
 }
 
 /// How [`plan_safe_candidates`] makes its candidates.
@@ -153,10 +138,11 @@ impl CandidatesOutcome {
 /// model's links and the residual links from the exact geometry, [`crate::whole_robot`]), in
 /// `settings`' accounting; the certifier's where `p` has one. `Err`: the model's error.
 pub fn endpoint_bounds(p: &SafePlanProblem, settings: &SafePlanSettings) -> Result<(f64, f64), String> {
-    let model = p.certifier.unwrap_or(p.model);
-    let whole = WholeRobotModel::wrap(p.robot, model, p.sensing_sigma_m);
+    let sc = &p.scene;
+    let model = sc.certifier.unwrap_or(sc.model);
+    let whole = WholeRobotModel::wrap(sc.robot, model, sc.sensing_sigma_m);
     let model: &dyn DistanceModel = whole.as_ref().map_or(model, |w| w as &dyn DistanceModel);
-    let mut planner = Planner::new(p.robot, model, p.spheres, p.noise_free, settings);
+    let mut planner = Planner::new(sc.robot, model, sc.spheres, sc.noise_free, settings);
     let bounds = (planner.state_bound(p.start), planner.state_bound(p.goal));
     match planner.model_error {
         Some(e) => Err(e),
@@ -227,19 +213,8 @@ pub fn plan_safe_candidates(
     use rand::SeedableRng;
     use std::sync::atomic::{AtomicUsize, Ordering};
     use std::sync::{Mutex, OnceLock};
-    let SafePlanProblem {
-        robot,
-        model,
-        certifier,
-        spheres,
-        sensing_sigma_m,
-        noise_free,
-        world,
-        start,
-        goal,
-        tip,
-        goal_pose,
-    } = *p;
+    let SafePlanProblem { scene, world, start, goal } = *p;
+    let PlanScene { robot, tip, goal_pose, .. } = scene;
     let wall = Instant::now();
     // The endpoints' own bounds, over every link: an endpoint above Δ is reported before any
     // planning (no path through it is within Δ by the planner's own bound).
@@ -302,8 +277,7 @@ pub fn plan_safe_candidates(
     let not_needed = |k: usize| solved_at.load(Ordering::Relaxed) < k || timeout_at.load(Ordering::Relaxed) < k;
     // Alg. 1 on a candidate, stopped early once its attempt is not needed.
     let alg1 = |k: usize, path: &[Vec<f64>], sk: &SafePlanSettings| -> SafePlanOutcome {
-        let run =
-            AlgRun { robot, model, certifier, spheres, sensing_sigma_m, noise_free, candidate: path, tip, goal_pose };
+        let run = AlgRun { scene, candidate: path };
         plan_safe_cancellable(&run, sk, &|| not_needed(k))
     };
     // Attempt k: RRT-Connect (seed + k) to the pre-grasp state of attempt k's approach (or to
