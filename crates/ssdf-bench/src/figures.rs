@@ -12,7 +12,7 @@ use ssdf_risk::{waypoint_state_indices, RiskEstimate};
 use ssdf_robot::{LinkPoses, RobotModel};
 use ssdf_scene::{state_sphere_risks, Obstacle, Primitive, Problem};
 use ssdf_viz::viewer::{Solid, SolidShape, ViewerLink, ViewerPath, ViewerRobot, ViewerScene};
-use ssdf_viz::{plot_views, Layer, Panel, Series, Shape2, View, BLUE, GREEN, ORANGE, RED};
+use ssdf_viz::{palette, plot_views, Layer, Panel, Series, Shape2, View};
 
 use crate::BenchError;
 
@@ -29,6 +29,16 @@ pub struct DemoPath {
     pub states: Vec<Vec<f64>>,
     /// Its Monte-Carlo risk, where it has a path.
     pub mc: Option<RiskEstimate>,
+}
+
+/// The path's colour in every figure: [`palette::UNAWARE`] for a baseline, [`palette::PROPOSED`]
+/// for the proposed planner's.
+pub fn path_colour(pl: &DemoPath) -> (u8, u8, u8) {
+    if pl.report.method == "inflated" {
+        palette::UNAWARE
+    } else {
+        palette::PROPOSED
+    }
 }
 
 /// Per-state and per-sphere risk estimates along one path ([`path_risks`]).
@@ -68,10 +78,10 @@ pub fn risk_panels(
     let frac = |i: usize, n: usize| i as f64 / (n.max(2) - 1) as f64;
     let mut risk_series = Vec::new();
     for (k, pl) in planned.iter().enumerate() {
-        let color = if k == 0 { RED } else { GREEN };
+        let color = path_colour(pl);
         let per_state = &risks[k].per_state;
         risk_series.push(Series {
-            label: format!("{}: state risk estimate (log10)", pl.short),
+            label: format!("{}: each state's estimated collision probability", pl.short),
             points: per_state
                 .iter()
                 .enumerate()
@@ -81,18 +91,23 @@ pub fn risk_panels(
             dashed: false,
         });
         if !pl.report.waypoint_risk.is_empty() {
+            // The planner's bound on the path up to each waypoint (the running sum of its
+            // waypoint terms), held over the states since the previous waypoint, which that
+            // waypoint's term covers: at least the collision probability of every state before.
             let idx = waypoint_state_indices(&pl.report.waypoints);
             let n = pl.states.len();
+            let (mut so_far, mut prev, mut points) = (0.0, 0, Vec::new());
+            for (r, &i) in pl.report.waypoint_risk.iter().zip(&idx) {
+                so_far += r;
+                for state in prev..=i.max(prev) {
+                    points.push((frac(state, n), so_far.max(1e-12).log10()));
+                }
+                prev = i + 1;
+            }
             risk_series.push(Series {
-                label: format!("{}: planner's waypoint bound (log10)", pl.short),
-                points: pl
-                    .report
-                    .waypoint_risk
-                    .iter()
-                    .zip(&idx)
-                    .map(|(r, &i)| (frac(i, n), r.max(1e-12).log10()))
-                    .collect(),
-                color: BLUE,
+                label: format!("{}: planner's bound on the path up to here", pl.short),
+                points,
+                color: palette::BOUND,
                 dashed: true,
             });
         }
@@ -100,7 +115,7 @@ pub fn risk_panels(
     let mut panels = vec![Panel {
         title: "Collision probability along the paths".into(),
         x_label: "fraction of the path".into(),
-        y_label: "log10 probability".into(),
+        y_label: "log10 collision probability".into(),
         series: risk_series,
     }];
     for pl in planned {
@@ -110,32 +125,32 @@ pub fn risk_panels(
         let m = nearest_margins(robot, model, p, &pl.states, 150)?;
         let cm = |v: f64| 100.0 * v;
         panels.push(Panel {
-            title: format!("{}: nearest link–sphere margin (network μ ± σ vs true)", pl.short),
+            title: format!("{}: nearest link–sphere margin, model against truth", pl.short),
             x_label: "fraction of the path".into(),
             y_label: "margin μ − r (cm)".into(),
             series: vec![
                 Series {
-                    label: "μ (network)".into(),
+                    label: "μ − r (model)".into(),
                     points: m.iter().map(|x| (x.0, cm(x.1))).collect(),
-                    color: ORANGE,
+                    color: palette::MODEL,
                     dashed: false,
                 },
                 Series {
-                    label: "μ ± σ".into(),
+                    label: "μ + σ − r (model)".into(),
                     points: m.iter().map(|x| (x.0, cm(x.1 + x.2))).collect(),
-                    color: ORANGE,
+                    color: palette::MODEL_PLUS_SIGMA,
                     dashed: true,
                 },
                 Series {
-                    label: "μ − σ".into(),
+                    label: "μ − σ − r (model)".into(),
                     points: m.iter().map(|x| (x.0, cm(x.1 - x.2))).collect(),
-                    color: ORANGE,
+                    color: palette::MODEL_MINUS_SIGMA,
                     dashed: true,
                 },
                 Series {
-                    label: "true margin (same pair)".into(),
+                    label: "true margin of the same pair".into(),
                     points: m.iter().map(|x| (x.0, cm(x.3))).collect(),
-                    color: BLUE,
+                    color: palette::TRUTH,
                     dashed: false,
                 },
             ],
@@ -224,7 +239,6 @@ pub fn viewer_scene(robot: &RobotModel, p: &Problem, planned: &[DemoPath], risks
             .collect(),
     };
     let mut poses = robot.new_poses();
-    let colors = ["#d62728", "#2ca02c"];
     let paths = planned
         .iter()
         .enumerate()
@@ -232,7 +246,7 @@ pub fn viewer_scene(robot: &RobotModel, p: &Problem, planned: &[DemoPath], risks
         .map(|(k, pl)| ViewerPath {
             name: format!("{} — {}", pl.name, pl.report.status),
             short: pl.short.clone(),
-            color: colors[k % 2].into(),
+            color: palette::hex(path_colour(pl)),
             poses: pl
                 .states
                 .iter()
@@ -279,6 +293,13 @@ pub fn viewer_scene(robot: &RobotModel, p: &Problem, planned: &[DemoPath], risks
         sigma_min: sigma,
         sigma_max: sigma,
         robot: robot_view,
+        selected: planned
+            .iter()
+            .filter(|pl| !pl.states.is_empty())
+            .position(|pl| pl.report.method == "proposed")
+            .unwrap_or(0),
+        bound_color: palette::hex(palette::BOUND),
+        play_s: 5.0,
         paths,
     }
 }
@@ -395,15 +416,10 @@ pub fn render_with(p: &Problem, robot: &RobotModel, out: &Path, traces: &[Trace]
             layers: vec![
                 Layer {
                     label: "table (noise-free)".into(),
-                    color: (120, 85, 60),
+                    color: palette::TABLE,
                     fill_alpha: 0.25,
+                    stroke_px: 1,
                     shapes: p.noise_free.iter().map(poly).collect(),
-                },
-                Layer {
-                    label: "true objects (hidden from the planner)".into(),
-                    color: (40, 40, 40),
-                    fill_alpha: 0.0,
-                    shapes: p.true_geometry.iter().map(poly).collect(),
                 },
                 Layer {
                     label: format!(
@@ -411,24 +427,35 @@ pub fn render_with(p: &Problem, robot: &RobotModel, out: &Path, traces: &[Trace]
                         p.sensed_spheres.len(),
                         100.0 * p.sensing.sigma_m()
                     ),
-                    color: (31, 119, 180),
-                    fill_alpha: 0.2,
+                    color: palette::SENSED,
+                    fill_alpha: 0.15,
+                    stroke_px: 1,
                     shapes: p
                         .sensed_spheres
                         .iter()
                         .map(|s| Shape2::Circle { centre: (s.centre[axes.0], s.centre[axes.1]), radius: s.radius_m })
                         .collect(),
                 },
+                // The true objects over the spheres that cover them, so they stay visible.
+                Layer {
+                    label: "true objects (hidden from the planner)".into(),
+                    color: palette::TRUTH,
+                    fill_alpha: 0.45,
+                    stroke_px: 2,
+                    shapes: p.true_geometry.iter().map(poly).collect(),
+                },
                 Layer {
                     label: "robot at start".into(),
-                    color: (44, 160, 44),
-                    fill_alpha: 0.15,
+                    color: palette::ROBOT_START,
+                    fill_alpha: 0.2,
+                    stroke_px: 1,
                     shapes: robot_circles(robot, &poses_start, axes),
                 },
                 Layer {
                     label: "robot at goal".into(),
-                    color: (214, 39, 40),
-                    fill_alpha: 0.15,
+                    color: palette::ROBOT_GOAL,
+                    fill_alpha: 0.2,
+                    stroke_px: 1,
                     shapes: robot_circles(robot, &poses_goal, axes),
                 },
             ]
@@ -437,6 +464,7 @@ pub fn render_with(p: &Problem, robot: &RobotModel, out: &Path, traces: &[Trace]
                 label: t.label.clone(),
                 color: t.color,
                 fill_alpha: 0.0,
+                stroke_px: 3,
                 shapes: vec![Shape2::Polyline(t.points.iter().map(|q| (q[axes.0], q[axes.1])).collect())],
             }))
             .collect(),

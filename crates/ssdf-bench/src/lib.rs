@@ -23,7 +23,7 @@ use ssdf_plan::{
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
 use ssdf_scene::{CollisionWorld, Problem};
-use ssdf_viz::{plot_panels, Panel, Series, BLUE, GREEN, ORANGE, PURPLE, RED};
+use ssdf_viz::{palette, plot_panels, Panel, Series};
 
 /// Errors of the benchmark: a refused problem, a failed model, a file not written.
 #[derive(Debug, thiserror::Error)]
@@ -674,9 +674,11 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -
     }
     let p = dir.join("summary.md");
     std::fs::write(&p, md).map_err(|e| werr(&p, e.to_string()))?;
-    let colors = [BLUE, ORANGE, GREEN, RED, PURPLE];
+    // The figures' palette: the proposed planner green, the baselines shades of the unaware red.
+    let baseline_shades = [palette::UNAWARE, (150, 25, 30), (250, 120, 110), (90, 10, 15)];
     let mut cdf = Vec::new();
-    for (i, m) in methods.iter().enumerate() {
+    let mut baselines = 0;
+    for m in &methods {
         let mut v: Vec<f64> = rows.iter().filter(|r| &r.method == m && r.success).map(|r| r.mc_risk).collect();
         v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
         let n = rows.iter().filter(|r| &r.method == m).count().max(1) as f64;
@@ -686,7 +688,13 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -
             pts.push((*x, (k + 1) as f64 / n));
         }
         pts.push((1.0, v.len() as f64 / n));
-        cdf.push(Series { label: m.clone(), points: pts, color: colors[i % colors.len()], dashed: false });
+        let color = if m == "proposed" {
+            palette::PROPOSED
+        } else {
+            baselines += 1;
+            baseline_shades[(baselines - 1) % baseline_shades.len()]
+        };
+        cdf.push(Series { label: m.clone(), points: pts, color, dashed: false });
     }
     let p = dir.join("risk_cdf.png");
     plot_panels(
@@ -723,9 +731,9 @@ pub fn write_outputs(dir: &Path, rows: &[Row], header: &str, risk_budget: f64) -
                     dashed: false,
                 },
                 Series {
-                    label: "problems".into(),
+                    label: "one problem's (bound, Monte-Carlo risk)".into(),
                     points: if cal.is_empty() { vec![(0.0, 0.0)] } else { cal },
-                    color: PURPLE,
+                    color: palette::BOUND,
                     dashed: true,
                 },
             ],

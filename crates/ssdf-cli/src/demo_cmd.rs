@@ -9,12 +9,14 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use serde::Serialize;
-use ssdf_bench::figures::{path_risks, render_with, risk_panels, tip_trace, viewer_scene, DemoPath, Trace};
+use ssdf_bench::figures::{
+    path_colour, path_risks, render_with, risk_panels, tip_trace, viewer_scene, DemoPath, Trace,
+};
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_risk::{mc_risk, path_states, RiskSettings};
 use ssdf_robot::RobotModel;
 use ssdf_scene::{generate, GenerateOutcome, GeneratorSettings};
-use ssdf_viz::{plot_panels, GREEN, RED};
+use ssdf_viz::plot_panels;
 
 use crate::model_cmd::default_model_dir;
 use crate::plan_cmd::{self, Method, PlanArgs};
@@ -136,11 +138,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
     // 5. Figures: scene with both tip traces; risk and nearest-distance plots; 6. the 3-D view.
     let traces: Vec<Trace> = planned
         .iter()
-        .zip([RED, GREEN])
-        .filter(|(pl, _)| pl.states.len() >= 2)
-        .map(|(pl, color)| Trace {
+        .filter(|pl| pl.states.len() >= 2)
+        .map(|pl| Trace {
             label: format!("tip path: {} ({})", pl.short, pl.report.status),
-            color,
+            color: path_colour(pl),
             points: tip_trace(&robot, &pl.states),
         })
         .collect();

@@ -24,23 +24,55 @@ fn chromium() -> Option<PathBuf> {
 }
 
 fn browser(bin: &Path, extra: &[&str], page: &Path) -> std::process::Output {
-    let url = format!("file://{}", page.canonicalize().unwrap().display());
-    let profile = std::env::temp_dir().join(format!("ssdf-chromium-{}", std::process::id()));
-    Command::new(bin)
+    browser_at(bin, extra, page, "", (1280, 800))
+}
+
+/// Chromium on `page` + `fragment` (`#play&s=2`, …) in a window of `size` px, virtual time.
+fn browser_at(bin: &Path, extra: &[&str], page: &Path, fragment: &str, size: (u32, u32)) -> std::process::Output {
+    let url = format!("file://{}{fragment}", page.canonicalize().unwrap().display());
+    // A profile of this call's own: the tests run browsers side by side.
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let profile = std::env::temp_dir().join(format!("ssdf-chromium-{}-{k}", std::process::id()));
+    let out = Command::new(bin)
         .args([
             "--headless=new",
             "--no-sandbox",
             "--disable-gpu",
             "--use-angle=swiftshader",
             "--enable-unsafe-swiftshader",
-            "--window-size=1280,800",
+            &format!("--window-size={},{}", size.0, size.1),
             "--virtual-time-budget=8000",
             &format!("--user-data-dir={}", profile.display()),
         ])
         .args(extra)
         .arg(&url)
         .output()
-        .expect("run chromium")
+        .expect("run chromium");
+    let _ = std::fs::remove_dir_all(&profile);
+    out
+}
+
+/// The `#ssdf-status` element's attributes after the page ran (`--dump-dom`): name → value.
+fn page_status(
+    bin: &Path,
+    page: &Path,
+    fragment: &str,
+    size: (u32, u32),
+) -> std::collections::BTreeMap<String, String> {
+    let dom = browser_at(bin, &["--dump-dom"], page, fragment, size);
+    let text = String::from_utf8_lossy(&dom.stdout);
+    let start =
+        text.find("<div id=\"ssdf-status\"").unwrap_or_else(|| panic!("no status element in {fragment} at {size:?}"));
+    let tag = &text[start..start + text[start..].find('>').unwrap()];
+    let mut attrs = std::collections::BTreeMap::new();
+    for part in tag.split("\" ").map(str::trim) {
+        if let Some((k, v)) = part.split_once("=\"") {
+            attrs.insert(k.rsplit(' ').next().unwrap().to_string(), v.trim_end_matches('"').to_string());
+        }
+    }
+    attrs.insert("text".into(), text.to_string());
+    attrs
 }
 
 #[test]
@@ -125,6 +157,52 @@ fn demo_writes_everything_and_the_view_renders_in_a_browser() {
     // panels alone are white, within 12 levels of the background) in many shades.
     assert!(drawn * 7 > px.len(), "only {drawn} of {} pixels differ from the background", px.len());
     assert!(colours.len() > 500, "only {} distinct colours", colours.len());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The 3-D view as a reader meets it: the proposed path shown on open, real-time playback, a
+/// layout whose controls never cover the robot at three window widths, σ colouring that shows
+/// varied σ and says when σ is uniform.
+#[test]
+fn the_view_opens_on_the_proposed_path_plays_in_real_time_and_keeps_the_robot_clear() {
+    let Some(bin) = chromium() else {
+        skip("no Chromium found (install Debian's `chromium` or set CHROMIUM): the 3-D view was not opened");
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("ssdf-view-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    ok(&ssdf(&["demo", "--seed", "0", "--samples", "500", "--out", dir.to_str().unwrap()]));
+    let page = dir.join("view.html");
+    // Playback: the whole path in the asked 2 s (virtual time), whatever the frame rate.
+    let st = page_status(&bin, &page, "#play&s=2&norender", (1400, 900));
+    assert_eq!(st.get("data-state").map(String::as_str), Some("rendered"), "{st:?}");
+    assert_eq!(st.get("data-selected").map(String::as_str), Some("proposed"), "the proposed path is shown on open");
+    let ms: f64 = st.get("data-play-ms").expect("playback reached the end").parse().unwrap();
+    assert!((1600.0..=2400.0).contains(&ms), "playback of a 2 s path took {ms} ms");
+    // Layout: the control panel never covers the robot, at three widths.
+    for size in [(1400, 900), (1024, 768), (800, 900)] {
+        let st = page_status(&bin, &page, "", size);
+        assert_eq!(st.get("data-errors").map(String::as_str), Some("0"), "{size:?}: {st:?}");
+        assert_eq!(st.get("data-overlap").map(String::as_str), Some("0"), "{size:?}: the panel covers the robot");
+    }
+    // σ colouring: uniform σ (the paper's problems) is said, not drawn as a colour bar.
+    let st = page_status(&bin, &page, "#colour=sigma", (1400, 900));
+    assert_eq!(st.get("data-colours").map(String::as_str), Some("1"), "{:?}", st.get("data-colours"));
+    assert!(st["text"].contains("Every sphere has σ = 2.0 cm"), "uniform σ is stated");
+    // Varied σ: as many colours as σ values.
+    let html = std::fs::read_to_string(&page).unwrap();
+    let start = html.find("id=\"ssdf-data\">").unwrap() + "id=\"ssdf-data\">".len();
+    let end = start + html[start..].find("</script>").unwrap();
+    let mut data: ssdf_viz::viewer::ViewerScene =
+        serde_json::from_str(&html[start..end].replace("<\\/", "</")).unwrap();
+    let n = data.sphere_sigma.len();
+    data.sphere_sigma = (0..n).map(|i| [0.01, 0.02, 0.03][i % 3]).collect();
+    data.sigma_min = 0.01;
+    data.sigma_max = 0.03;
+    let varied = dir.join("varied.html");
+    ssdf_viz::viewer::write_viewer(&varied, &data).unwrap();
+    let st = page_status(&bin, &varied, "#colour=sigma&norender", (1400, 900));
+    assert_eq!(st.get("data-colours").map(String::as_str), Some("3"), "three σ values, three colours: {st:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

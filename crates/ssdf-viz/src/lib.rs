@@ -75,6 +75,92 @@ pub const RED: (u8, u8, u8) = (214, 39, 40);
 /// Standard colours.
 pub const PURPLE: (u8, u8, u8) = (148, 103, 189);
 
+/// The figures' palette: one meaning per colour, the same in every PNG and in the 3-D view.
+pub mod palette {
+    /// The uncertainty-unaware path (RRT-Connect baseline).
+    pub const UNAWARE: (u8, u8, u8) = super::RED;
+    /// The proposed (chance-constrained) path.
+    pub const PROPOSED: (u8, u8, u8) = super::GREEN;
+    /// The planner's risk bound.
+    pub const BOUND: (u8, u8, u8) = super::PURPLE;
+    /// The distance model's μ.
+    pub const MODEL: (u8, u8, u8) = super::ORANGE;
+    /// The distance model's μ + σ.
+    pub const MODEL_PLUS_SIGMA: (u8, u8, u8) = (253, 184, 99);
+    /// The distance model's μ − σ.
+    pub const MODEL_MINUS_SIGMA: (u8, u8, u8) = (166, 54, 3);
+    /// The truth: the true objects, the true distances.
+    pub const TRUTH: (u8, u8, u8) = (30, 30, 30);
+    /// The sensed spheres.
+    pub const SENSED: (u8, u8, u8) = super::BLUE;
+    /// The noise-free obstacles (the table).
+    pub const TABLE: (u8, u8, u8) = (140, 100, 60);
+    /// The robot at the start configuration.
+    pub const ROBOT_START: (u8, u8, u8) = (160, 160, 160);
+    /// The robot at the goal configuration.
+    pub const ROBOT_GOAL: (u8, u8, u8) = (90, 90, 90);
+
+    /// `#rrggbb` of a colour (for the 3-D view).
+    pub fn hex(c: (u8, u8, u8)) -> String {
+        format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
+    }
+}
+
+/// How a legend entry is drawn.
+#[derive(Clone, Copy)]
+enum Swatch {
+    Line,
+    Dots,
+    Fill,
+}
+
+/// Width of the legend column to the right of each plot (px).
+const LEGEND_W: u32 = 300;
+
+/// Draws legend entries (label, colour, swatch) top-down into `area`, which holds no data.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(String, (u8, u8, u8), Swatch)],
+    top: i32,
+) -> Result<(), String> {
+    let style = ("sans-serif", 14).into_font().color(&BLACK);
+    let mut y = top;
+    let (w, _) = area.dim_in_pixel();
+    for (label, color, swatch) in entries {
+        let c = RGBColor(color.0, color.1, color.2);
+        match swatch {
+            Swatch::Line => area.draw(&PathElement::new(vec![(8, y), (30, y)], c.stroke_width(3))),
+            Swatch::Dots => {
+                for x in [10, 19, 28] {
+                    area.draw(&Circle::new((x, y), 2, c.filled())).map_err(|e| e.to_string())?;
+                }
+                Ok(())
+            }
+            Swatch::Fill => area.draw(&Rectangle::new([(8, y - 6), (30, y + 6)], c.mix(0.6).filled())),
+        }
+        .map_err(|e| e.to_string())?;
+        // Long labels wrap onto a second line within the column.
+        let max_chars = ((w as usize).saturating_sub(44) / 8).max(10);
+        let mut lines = vec![String::new()];
+        for word in label.split(' ') {
+            let last = lines.last_mut().expect("one line at least");
+            if !last.is_empty() && last.chars().count() + 1 + word.chars().count() > max_chars {
+                lines.push(word.to_string());
+            } else {
+                if !last.is_empty() {
+                    last.push(' ');
+                }
+                last.push_str(word);
+            }
+        }
+        for (i, l) in lines.iter().enumerate() {
+            area.draw(&Text::new(l.clone(), (38, y - 8 + 17 * i as i32), style.clone())).map_err(|e| e.to_string())?;
+        }
+        y += 17 * lines.len() as i32 + 8;
+    }
+    Ok(())
+}
+
 fn bounds(p: &Panel) -> Option<((f64, f64), (f64, f64))> {
     let pts = p.series.iter().flat_map(|s| s.points.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
@@ -105,7 +191,8 @@ fn unique_temp(path: &Path) -> std::path::PathBuf {
     path.with_file_name(format!(".{name}.{}.{}.partial.png", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed)))
 }
 
-/// Draws panels in a grid of `cols` columns into a PNG of `width × height` pixels.
+/// Draws panels in a grid of `cols` columns into a PNG of `width × height` pixels; each panel's
+/// legend in a column to its right. A series with an empty label has no legend entry.
 pub fn plot_panels(path: &Path, panels: &[Panel], cols: usize, width: u32, height: u32) -> Result<(), VizError> {
     register_font();
     let p = path.display().to_string();
@@ -124,7 +211,10 @@ pub fn plot_panels(path: &Path, panels: &[Panel], cols: usize, width: u32, heigh
         let areas = root.split_evenly((rows, cols));
         for (panel, area) in panels.iter().zip(areas.iter()) {
             let Some(((x0, x1), (y0, y1))) = bounds(panel) else { continue };
-            let mut chart = ChartBuilder::on(area)
+            // The legend has its own column: it never covers the data.
+            let (aw, _) = area.dim_in_pixel();
+            let (plot_area, legend_area) = area.split_horizontally(aw.saturating_sub(LEGEND_W).max(aw / 2));
+            let mut chart = ChartBuilder::on(&plot_area)
                 .caption(&panel.title, ("sans-serif", 20))
                 .margin(12)
                 .x_label_area_size(42)
@@ -139,28 +229,23 @@ pub fn plot_panels(path: &Path, panels: &[Panel], cols: usize, width: u32, heigh
                 .axis_desc_style(("sans-serif", 15))
                 .draw()
                 .map_err(|e| err(e.to_string()))?;
+            let mut entries = Vec::new();
             for s in &panel.series {
                 let c = RGBColor(s.color.0, s.color.1, s.color.2);
                 let pts: Vec<(f64, f64)> =
                     s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
-                let anno = if s.dashed {
+                if s.dashed {
                     chart
                         .draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 2, c.filled())))
-                        .map_err(|e| err(e.to_string()))?
+                        .map_err(|e| err(e.to_string()))?;
                 } else {
-                    chart.draw_series(LineSeries::new(pts, c.stroke_width(2))).map_err(|e| err(e.to_string()))?
-                };
-                anno.label(s.label.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
+                    chart.draw_series(LineSeries::new(pts, c.stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                }
+                if !s.label.is_empty() {
+                    entries.push((s.label.clone(), s.color, if s.dashed { Swatch::Dots } else { Swatch::Line }));
+                }
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(|e| err(e.to_string()))?;
+            draw_legend(&legend_area, &entries, 48).map_err(err)?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
         Ok(())
@@ -214,7 +299,7 @@ pub enum Shape2 {
     },
     /// A closed polygon (a projected box or cylinder).
     Polygon(Vec<(f64, f64)>),
-    /// An open polyline (a projected path), drawn 2 px wide.
+    /// An open polyline (a projected path).
     Polyline(Vec<(f64, f64)>),
 }
 
@@ -227,6 +312,8 @@ pub struct Layer {
     pub color: (u8, u8, u8),
     /// Fill opacity (0 = outline only).
     pub fill_alpha: f64,
+    /// Outline and line width (px).
+    pub stroke_px: u32,
     /// Shapes.
     pub shapes: Vec<Shape2>,
 }
@@ -244,7 +331,8 @@ pub struct View {
     pub layers: Vec<Layer>,
 }
 
-/// Draws views side by side with equal axis scales (metres), axes, and legends.
+/// Draws views side by side with equal axis scales (metres) and axes, and one legend for all
+/// of them in a column on the right (the first view's layers).
 pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Result<(), VizError> {
     register_font();
     let p = path.display().to_string();
@@ -258,7 +346,22 @@ pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Resul
     let drawn = (|| -> Result<(), VizError> {
         let root = BitMapBackend::new(&tmp, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let areas = root.split_evenly((1, views.len()));
+        // The legend has its own column on the right: it never covers the data.
+        let (views_area, legend_area) = root.split_horizontally(width.saturating_sub(LEGEND_W).max(width / 2));
+        let width = width.saturating_sub(LEGEND_W).max(width / 2);
+        let areas = views_area.split_evenly((1, views.len()));
+        if let Some(v) = views.first() {
+            let entries: Vec<_> = v
+                .layers
+                .iter()
+                .filter(|l| !l.label.is_empty())
+                .map(|l| {
+                    let line = l.shapes.iter().all(|s| matches!(s, Shape2::Polyline(_)));
+                    (l.label.clone(), l.color, if line { Swatch::Line } else { Swatch::Fill })
+                })
+                .collect();
+            draw_legend(&legend_area, &entries, 60).map_err(err)?;
+        }
         for (view, area) in views.iter().zip(areas.iter()) {
             let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
             for l in &view.layers {
@@ -310,15 +413,14 @@ pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Resul
             for l in &view.layers {
                 let c = RGBColor(l.color.0, l.color.1, l.color.2);
                 let fill = c.mix(l.fill_alpha);
-                let mut first = true;
                 for s in &l.shapes {
-                    let anno = match s {
+                    match s {
                         Shape2::Circle { centre, radius } => {
                             let r = ((radius * px_per_m).round() as i32).max(1);
                             let a = if l.fill_alpha > 0.0 {
                                 chart.draw_series(std::iter::once(Circle::new(*centre, r, fill.filled())))
                             } else {
-                                chart.draw_series(std::iter::once(Circle::new(*centre, r, c.stroke_width(1))))
+                                chart.draw_series(std::iter::once(Circle::new(*centre, r, c.stroke_width(l.stroke_px))))
                             };
                             a.map_err(|e| err(e.to_string()))?
                         }
@@ -333,28 +435,15 @@ pub fn plot_views(path: &Path, views: &[View], width: u32, height: u32) -> Resul
                                     .map_err(|e| err(e.to_string()))?;
                             }
                             chart
-                                .draw_series(std::iter::once(PathElement::new(closed, c.stroke_width(1))))
+                                .draw_series(std::iter::once(PathElement::new(closed, c.stroke_width(l.stroke_px))))
                                 .map_err(|e| err(e.to_string()))?
                         }
                         Shape2::Polyline(v) => chart
-                            .draw_series(std::iter::once(PathElement::new(v.clone(), c.stroke_width(2))))
+                            .draw_series(std::iter::once(PathElement::new(v.clone(), c.stroke_width(l.stroke_px))))
                             .map_err(|e| err(e.to_string()))?,
                     };
-                    if first {
-                        anno.label(l.label.clone())
-                            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
-                        first = false;
-                    }
                 }
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 13))
-                .position(SeriesLabelPosition::UpperLeft)
-                .draw()
-                .map_err(|e| err(e.to_string()))?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
         Ok(())

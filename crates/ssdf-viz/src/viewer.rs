@@ -8,7 +8,12 @@
 //!
 //! The page reports its own health for headless tests: the element `#ssdf-status` gets
 //! `data-state="rendered"` after the first frame, or `data-state="error"` with the messages of
-//! any uncaught error, rejected promise or `console.error`.
+//! any uncaught error, rejected promise or `console.error`; and `data-selected` (the shown
+//! path's short name), `data-colours` (distinct sphere colours), `data-overlap` (px² of the
+//! control panel over the robot's projected bounding box), `data-play-ms` (how long the last
+//! playback took to reach the path's end). The URL fragment `#play` starts playback on open,
+//! `s=N` sets its duration (s), `colour=sigma` colours the spheres by σ, `norender` draws the
+//! 3-D scene once only (timing tests under software rendering); e.g. `view.html#play&s=2`.
 
 use std::path::Path;
 
@@ -120,12 +125,40 @@ pub struct ViewerScene {
     pub robot: ViewerRobot,
     /// Paths (at least one).
     pub paths: Vec<ViewerPath>,
+    /// The path shown when the page opens (index into `paths`).
+    #[serde(default)]
+    pub selected: usize,
+    /// CSS colour of the planner's bound in the chart.
+    #[serde(default = "default_bound_color")]
+    pub bound_color: String,
+    /// Playback duration of a whole path (s), whatever its number of states.
+    #[serde(default = "default_play_s")]
+    pub play_s: f64,
+}
+
+fn default_bound_color() -> String {
+    crate::palette::hex(crate::palette::BOUND)
+}
+
+fn default_play_s() -> f64 {
+    5.0
 }
 
 /// Renders the page for `scene` as a string.
 pub fn viewer_html(scene: &ViewerScene) -> Result<String, VizError> {
     if scene.paths.is_empty() || scene.paths.iter().any(|p| p.poses.is_empty()) {
         return Err(VizError::Empty("3-D view (no path states)".into()));
+    }
+    if scene.selected >= scene.paths.len() || !(scene.play_s.is_finite() && scene.play_s > 0.0) {
+        return Err(VizError::Draw {
+            path: "3-D view".into(),
+            message: format!(
+                "selected path {} of {}, playback {} s: the selection must name a path and the playback be > 0 s",
+                scene.selected,
+                scene.paths.len(),
+                scene.play_s
+            ),
+        });
     }
     let data =
         serde_json::to_string(scene).map_err(|e| VizError::Draw { path: "3-D view".into(), message: e.to_string() })?;
@@ -181,6 +214,9 @@ mod tests {
                 bound: None,
                 length_rad: 0.0,
             }],
+            selected: 0,
+            bound_color: "#9467bd".into(),
+            play_s: 5.0,
         }
     }
 
