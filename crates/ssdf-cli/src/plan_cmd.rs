@@ -78,6 +78,13 @@ pub struct PlanArgs {
     /// Which end of each candidate Alg. 1 starts from.
     #[arg(long, value_enum, default_value_t = DirectionArg::Auto, help_heading = "Candidates")]
     direction: DirectionArg,
+    /// The tool link tracked and approached with (default: the problem's goal_pose link).
+    #[arg(long, value_name = "LINK", help_heading = "Candidates")]
+    tool_link: Option<String>,
+    /// The approach direction in the tool link's frame (default: the problem's, else +x for the
+    /// built-in Fetch, +z for a URDF robot). The path file records both.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_axis, allow_hyphen_values = true, help_heading = "Candidates")]
+    approach_axis: Option<[f64; 3]>,
     /// Per-pair risk bound.
     #[arg(long, value_enum, default_value_t = BoundArg::Exact, help_heading = "Risk bound")]
     risk_bound: BoundArg,
@@ -126,6 +133,8 @@ impl PlanArgs {
             risk_bound: BoundArg::Exact,
             risk_accounting: AccountingArg::Auto,
             direction: DirectionArg::Auto,
+            tool_link: None,
+            approach_axis: None,
             overrides: PlannerOverrides::default(),
             goal_risk_weight: None,
             model_margin: None,
@@ -137,17 +146,6 @@ impl PlanArgs {
             out,
             json: false,
         }
-    }
-}
-
-/// `", risk bound B"` for the summary line: a bound above 1 says only that (a probability is at
-/// most 1), and one over the waypoints only says it is approximate.
-fn describe_bound(r: f64, states: Option<&str>) -> String {
-    let approx = if states == Some("waypoints") { " (waypoints only: approximate)" } else { "" };
-    if r >= 1.0 {
-        format!(", risk bound 1 (the sum of its terms is {r:.3}: no information){approx}")
-    } else {
-        format!(", risk bound {r:.4}{approx}")
     }
 }
 
@@ -179,6 +177,8 @@ fn planner_config(a: &PlanArgs, oracle: bool) -> PlannerConfig {
         candidates: a.candidates,
         approach_m: a.approach,
         candidate_inflation: a.candidate_inflation,
+        tool_link: a.tool_link.clone(),
+        approach_axis: a.approach_axis,
         certify: if a.certify == CertifyArg::Exact { Certify::ExactGeometry } else { Certify::Model },
         seed: a.seed,
         allow_inaccurate_model: a.allow_inaccurate_model,
@@ -225,8 +225,14 @@ pub fn run(a: PlanArgs) -> Result<PathFile> {
     if a.json {
         println!("{text}");
     } else {
+        let tool = match (&file.tool_link, file.approach_axis) {
+            (Some(l), Some(a)) if file.approach_m.is_some() => {
+                format!(", approach along ({:.2}, {:.2}, {:.2}) of {l}", a[0], a[1], a[2])
+            }
+            _ => String::new(),
+        };
         eprintln!(
-            "{}: {} — {} waypoints, {:.2} rad{}, {:.3} s",
+            "{}: {} — {} waypoints, {:.2} rad{}{tool}, {:.3} s",
             a.problem.display(),
             file.status,
             file.waypoints.len(),

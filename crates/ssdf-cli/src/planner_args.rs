@@ -235,6 +235,30 @@ impl PlannerOverrides {
     }
 }
 
+/// `X,Y,Z` → an approach axis.
+pub fn parse_axis(text: &str) -> std::result::Result<[f64; 3], String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| format!("{e}"))?;
+    match v[..] {
+        [x, y, z] if [x, y, z].iter().all(|c| c.is_finite()) && x * x + y * y + z * z > 1e-18 => Ok([x, y, z]),
+        _ => Err(format!("'{text}': three finite numbers X,Y,Z, not all zero")),
+    }
+}
+
+/// `", risk bound B"` for the summary line: a bound above 1 says only that (a probability is at
+/// most 1), and one over the waypoints only says it is approximate.
+pub fn describe_bound(r: f64, states: Option<&str>) -> String {
+    let approx = if states == Some("waypoints") { " (waypoints only: approximate)" } else { "" };
+    if r >= 1.0 {
+        format!(", risk bound 1 (the sum of its terms is {r:.3}: no information){approx}")
+    } else {
+        format!(", risk bound {r:.4}{approx}")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -312,7 +312,11 @@ pub fn run_from_cloud(a: FromCloudArgs) -> Result<()> {
     };
     let goal_pose = tip.map(|t| {
         robot.fk_unchecked(&goal, &mut poses);
-        GoalPose { link: robot.links()[t].name.clone(), pose: Pose::from_isometry(poses.world_from_link(t)) }
+        GoalPose {
+            link: robot.links()[t].name.clone(),
+            pose: Pose::from_isometry(poses.world_from_link(t)),
+            approach_axis: Some(robot.approach_axis_in_tip()),
+        }
     });
     let start_risk = state_risk_estimate(&robot, &start, &sphere_list, a.sigma);
     let goal_risk = state_risk_estimate(&robot, &goal, &sphere_list, a.sigma);

@@ -20,6 +20,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use ssdf_model::{DistanceModel, NeuralSdf};
 use ssdf_robot::RobotModel;
+
 use ssdf_scene::{CollisionWorld, Problem};
 
 use crate::hierarchical::{
@@ -105,6 +106,13 @@ pub struct PlannerConfig {
     /// Sphere radius inflation of the world the candidates are planned in (0.4 = radii × 1.4,
     /// the default; 0 = the paper). The risk always uses the sensed radii.
     pub candidate_inflation: f64,
+    /// The tool link Alg. 1 tracks and the approach ends at; `None` (default) = the problem's
+    /// `goal_pose.link`, else the robot's tip link.
+    pub tool_link: Option<String>,
+    /// The approach direction in the tool link's frame; `None` (default) = the problem's
+    /// `goal_pose.approach_axis`, else the robot's ([`RobotModel::approach_axis_in_tip`]: +x for
+    /// the built-in Fetch, +z for a URDF robot).
+    pub approach_axis: Option<[f64; 3]>,
     /// What settles the bound. Default [`Certify::Model`].
     pub certify: Certify,
     /// RRT-Connect's settings (the candidates and the inflated baseline).
@@ -128,6 +136,8 @@ impl Default for PlannerConfig {
             candidates: crate::hierarchical::CANDIDATES_DEFAULT,
             approach_m: crate::approach::DEFAULT_DISTANCE_M,
             candidate_inflation: CANDIDATE_INFLATION_DEFAULT,
+            tool_link: None,
+            approach_axis: None,
             certify: Certify::Model,
             rrt: RrtSettings::default(),
             seed: 0,
@@ -176,6 +186,10 @@ impl PlannerConfig {
         check(self.rrt.range.is_finite() && self.rrt.range > 0.0, "rrt.range", || {
             format!("must be > 0 rad, got {}", self.rrt.range)
         })?;
+        if let Some(a) = self.approach_axis {
+            let n = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+            check(n.is_finite() && n > 1e-9, "approach_axis", || format!("{a:?} must be a non-zero finite vector"))?;
+        }
         check(self.rrt.time_limit_s.is_finite() && self.rrt.time_limit_s > 0.0, "rrt.time_limit_s", || {
             format!("must be > 0 s, got {}", self.rrt.time_limit_s)
         })
@@ -269,6 +283,12 @@ pub struct PlanReport {
     /// Proposed: CCIK steps (Prob. 2) solved by the kept run of Alg. 1.
     #[serde(default)]
     pub ccik_steps: Option<usize>,
+    /// Proposed: the tool link tracked and approached with.
+    #[serde(default)]
+    pub tool_link: Option<String>,
+    /// Proposed: the approach direction in the tool link's frame (unit).
+    #[serde(default)]
+    pub approach_axis: Option<[f64; 3]>,
 }
 
 impl PlanReport {
@@ -412,13 +432,26 @@ impl SafePlanner {
                 m.as_ref()
             }
         };
-        let tip = robot.tip_link().or_else(|| p.goal_pose.as_ref().and_then(|g| robot.link_index(&g.link).ok()));
+        // The tool: the config's, else the problem's goal-pose link, else the robot's tip.
+        let tip = match (&c.tool_link, &p.goal_pose) {
+            (Some(name), _) => Some(robot.link_index(name)?),
+            (None, Some(g)) => Some(robot.link_index(&g.link)?),
+            (None, None) => robot.tip_link(),
+        };
         let Some(tip) = tip else {
             return Err(PlanError::Problem(format!(
-                "{}: the robot has no tip link and the problem no goal_pose",
+                "{}: the robot has no tip link and the problem no goal_pose (name the tool link)",
                 p.name
             )));
         };
+        let axis = c
+            .approach_axis
+            .or_else(|| p.goal_pose.as_ref().and_then(|g| g.approach_axis))
+            .unwrap_or_else(|| robot.approach_axis_in_tip());
+        let n = axis.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let axis = axis.map(|v| v / n);
+        r.tool_link = Some(robot.links()[tip].name.clone());
+        r.approach_axis = Some(axis);
         let mut poses = robot.new_poses();
         robot.fk(&p.goal, &mut poses)?;
         let goal_pose = *poses.world_from_link(tip);
@@ -450,8 +483,11 @@ impl SafePlanner {
             start: &p.start,
             goal: &p.goal,
         };
-        let approach =
-            (c.approach_m > 0.0).then(|| ApproachSettings { distance_m: c.approach_m, ..Default::default() });
+        let approach = (c.approach_m > 0.0).then(|| ApproachSettings {
+            distance_m: c.approach_m,
+            axis_in_tip: axis,
+            ..Default::default()
+        });
         let options = CandidateOptions {
             first: first.filter(|_| inflation == 0.0),
             seed: c.seed,

@@ -62,6 +62,7 @@ fn bad_configurations_name_their_field() {
         (PlannerConfig { approach_m: f64::NAN, ..PlannerConfig::default() }, "approach_m"),
         (PlannerConfig { candidate_inflation: -0.1, ..PlannerConfig::default() }, "candidate_inflation"),
         (PlannerConfig { inflation: 1e300, ..PlannerConfig::default() }, "inflation"),
+        (PlannerConfig { approach_axis: Some([0.0, 0.0, 0.0]), ..PlannerConfig::default() }, "approach_axis"),
         (
             PlannerConfig {
                 alg: ssdf_plan::SafePlanSettings { risk_budget: 1.5, ..Default::default() },
@@ -134,4 +135,42 @@ fn path_files_without_the_later_fields_still_read() {
         "ccik_median_s": 0.001, "approach_m": null, "reversed": true, "risk_certified_by": "model"}"#;
     let r: PlanReport = serde_json::from_str(old).unwrap();
     assert!(r.solved() && r.ccik_steps.is_none() && r.attempt_failures.is_empty());
+}
+
+/// The straight approach runs along the tool's approach axis in the goal's orientation: +x of
+/// the built-in Fetch's `wrist_roll_link` by default, the config's axis when given (the
+/// candidate's last states, by FK — independent of the planner's own bookkeeping).
+#[test]
+fn the_approach_runs_along_the_tools_axis() {
+    let (robot, p) = problem(0);
+    let tip = robot.link_index("wrist_roll_link").unwrap();
+    let direction = |r: &PlanReport| {
+        let mut poses = robot.new_poses();
+        let n = r.candidate.len();
+        robot.fk(&r.candidate[n - 2], &mut poses).unwrap();
+        let a = poses.world_from_link(tip).translation.vector;
+        robot.fk(&r.candidate[n - 1], &mut poses).unwrap();
+        let b = poses.world_from_link(tip);
+        ((b.translation.vector - a).normalize(), b.rotation)
+    };
+    let planner = SafePlanner::new(robot.clone(), DistanceSource::ExactGeometry, PlannerConfig::default()).unwrap();
+    let r = planner.plan(&p).unwrap();
+    assert_eq!(r.tool_link.as_deref(), Some("wrist_roll_link"));
+    assert_eq!(r.approach_axis, Some([1.0, 0.0, 0.0]));
+    assert!(r.approach_m.is_some(), "an approach was built");
+    let (d, rot) = direction(&r);
+    let along = rot * nalgebra::Vector3::x();
+    assert!(d.dot(&along) > 0.99, "the tip moves along {d:?}, the tool's +x is {along:?}");
+    // Another axis is used and recorded; where its line is built the tip follows it.
+    let config = PlannerConfig { approach_axis: Some([0.0, 0.0, 2.0]), ..PlannerConfig::default() };
+    let r = SafePlanner::new(robot.clone(), DistanceSource::ExactGeometry, config).unwrap().plan(&p).unwrap();
+    assert_eq!(r.approach_axis, Some([0.0, 0.0, 1.0]), "normalised");
+    if r.approach_m.is_some() {
+        let (d, rot) = direction(&r);
+        let z = rot * nalgebra::Vector3::z();
+        assert!(
+            d.dot(&z) > 0.99 || d.z < -0.99,
+            "the tip moves along {d:?}: neither the tool's +z {z:?} nor the vertical fallback"
+        );
+    }
 }

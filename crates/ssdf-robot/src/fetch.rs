@@ -467,6 +467,7 @@ impl RobotModel {
             .and_then(|m| m.with_distance_links(&FETCH_DISTANCE_LINKS))
             .and_then(|m| m.with_self_collision_pairs(&self_collision_pairs()))
             .and_then(|m| m.with_tip_link("wrist_roll_link"))
+            .and_then(|m| m.with_approach_axis([1.0, 0.0, 0.0]))
             .expect("the built-in Fetch model is valid")
     }
 

@@ -161,6 +161,10 @@ pub struct RobotModel {
     /// For each link, the group indices of the joints that move it.
     pub(crate) link_group_ancestors: Vec<Vec<usize>>,
     pub(crate) tip_link: Option<usize>,
+    /// The tool's approach direction in the tip link's frame (unit): +x for the built-in Fetch's
+    /// `wrist_roll_link` (towards the fingers), +z otherwise (the ROS tool-frame convention:
+    /// Panda `fer_hand_tcp`, UR `tool0`).
+    pub(crate) approach_axis_in_tip: [f64; 3],
     /// For each link, a sphere (centre in the link frame, radius in m) enclosing its shapes'
     /// bounding spheres: the centroid of their centres (radius 0 without shapes).
     pub(crate) link_bounds_in_link: Vec<(Point3<f64>, f64)>,
@@ -355,6 +359,7 @@ impl RobotModel {
             self_collision_pairs: Vec::new(),
             link_group_ancestors: Vec::new(),
             tip_link: None,
+            approach_axis_in_tip: [0.0, 0.0, 1.0],
             link_bounds_in_link,
             static_fields: Vec::new(),
         };
@@ -465,6 +470,26 @@ impl RobotModel {
     pub fn with_tip_link(mut self, link: &str) -> Result<Self, RobotError> {
         self.tip_link = Some(self.link_index(link)?);
         Ok(self)
+    }
+
+    /// Sets the tool's approach direction in the tip link's frame (normalised; a zero or
+    /// non-finite vector is an error).
+    pub fn with_approach_axis(mut self, axis_in_tip: [f64; 3]) -> Result<Self, RobotError> {
+        let n = axis_in_tip.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(n.is_finite() && n > 1e-9) {
+            return Err(RobotError::BadNumber {
+                context: "approach axis".into(),
+                message: format!("{axis_in_tip:?} must be a non-zero finite vector"),
+            });
+        }
+        self.approach_axis_in_tip = axis_in_tip.map(|v| v / n);
+        Ok(self)
+    }
+
+    /// The tool's approach direction in the tip link's frame (unit): +x for the built-in Fetch,
+    /// +z for a URDF robot unless set ([`Self::with_approach_axis`]).
+    pub fn approach_axis_in_tip(&self) -> [f64; 3] {
+        self.approach_axis_in_tip
     }
 
     /// Robot name.

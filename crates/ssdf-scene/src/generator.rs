@@ -257,7 +257,7 @@ pub fn least_risky_goal<R: Rng + ?Sized>(s: &GoalSearch, rng: &mut R) -> GoalCho
         let out = solve_ik(s.robot, s.tip, s.target, Some(s.world), init, s.ik, rng);
         choice.closest_position_m = choice.closest_position_m.min(out.position_error_m);
         choice.closest_orientation_rad = choice.closest_orientation_rad.min(out.orientation_error_rad);
-        if let Some(q) = out.q.clone() {
+        if let Some(q) = out.q.as_ref().map(|q| crate::ik::nearest_equivalent(s.robot, q, s.start)) {
             let risk = state_risk_estimate(s.robot, &q, s.spheres, s.sigma_m);
             if choice.best.as_ref().is_none_or(|(b, _)| risk < *b) {
                 choice.best = Some((risk, q));
@@ -512,7 +512,11 @@ pub fn generate(robot: &RobotModel, seed: u64, settings: &GeneratorSettings) -> 
             true_geometry: sensed,
             start,
             goal,
-            goal_pose: Some(GoalPose { link: "wrist_roll_link".into(), pose: Pose::from_isometry(&target) }),
+            goal_pose: Some(GoalPose {
+                link: "wrist_roll_link".into(),
+                pose: Pose::from_isometry(&target),
+                approach_axis: None,
+            }),
         };
         return GenerateOutcome::Generated(Box::new(problem), tries);
     }
@@ -559,7 +563,11 @@ pub fn from_mbm(
     let goal_pose = robot.tip_link().map(|tip| {
         let mut poses = robot.new_poses();
         robot.fk_unchecked(&goal, &mut poses);
-        GoalPose { link: robot.links()[tip].name.clone(), pose: Pose::from_isometry(poses.world_from_link(tip)) }
+        GoalPose {
+            link: robot.links()[tip].name.clone(),
+            pose: Pose::from_isometry(poses.world_from_link(tip)),
+            approach_axis: None,
+        }
     });
     Ok(Problem {
         format: "ssdf-problem".into(),

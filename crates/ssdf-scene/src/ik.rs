@@ -73,9 +73,40 @@ fn pose_error(current: &Isometry3<f64>, target: &Isometry3<f64>) -> Vector6<f64>
     Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z)
 }
 
+/// `q` with every revolute joint whose limits span more than 2π (a UR arm's ±2π) moved by whole
+/// turns to the value nearest `reference` within its limits: the same pose (a revolute joint's
+/// motion has period 2π), without a detour of a full turn from the reference. Other joints are
+/// left as they are.
+pub fn nearest_equivalent(robot: &RobotModel, q: &[f64], reference: &[f64]) -> Vec<f64> {
+    use std::f64::consts::TAU;
+    let mut out = q.to_vec();
+    if reference.len() != q.len() {
+        return out;
+    }
+    for (i, &j) in robot.group().iter().enumerate() {
+        let joint = &robot.joints()[j];
+        let Some(l) = joint.limits.as_ref().filter(|_| joint.kind == ssdf_robot::JointKind::Revolute) else { continue };
+        if l.upper - l.lower <= TAU || !reference[i].is_finite() {
+            continue;
+        }
+        let turns = ((reference[i] - q[i]) / TAU).round();
+        // The whole-turn shift nearest the reference that stays within the limits.
+        let best = [turns, turns - 1.0, turns + 1.0]
+            .into_iter()
+            .map(|k| q[i] + k * TAU)
+            .filter(|v| (l.lower..=l.upper).contains(v))
+            .min_by(|a, b| (a - reference[i]).abs().total_cmp(&(b - reference[i]).abs()));
+        if let Some(v) = best {
+            out[i] = v;
+        }
+    }
+    out
+}
+
 /// Solves IK for link `tip` to reach `target` (base frame). The first attempt starts at
 /// `initial` (if given), the others at random configurations from `rng`. With `world`, a
-/// converged solution must also be collision-free.
+/// converged solution must also be collision-free. A solution is returned whole turns nearest
+/// `initial` where joints allow several ([`nearest_equivalent`]).
 pub fn solve_ik<R: Rng + ?Sized>(
     robot: &RobotModel,
     tip: usize,
@@ -142,6 +173,9 @@ pub fn solve_ik<R: Rng + ?Sized>(
             best = (ep, er);
         }
         if ep <= settings.position_tolerance_m && er <= settings.orientation_tolerance_rad {
+            if let Some(q0) = initial {
+                q = nearest_equivalent(robot, &q, q0);
+            }
             let ok = match world {
                 Some(w) => w.config_valid(robot, &q, &mut poses),
                 None => robot.within_limits(&q),
@@ -173,6 +207,70 @@ pub fn solve_ik<R: Rng + ?Sized>(
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    /// A two-joint arm: a ±2π revolute base (as on a UR arm) and a ±2.5 rad elbow.
+    fn two_turn_arm() -> RobotModel {
+        let urdf = r#"<robot name="arm">
+  <link name="base"/><link name="upper"><collision><geometry><box size="0.1 0.1 0.4"/></geometry></collision></link>
+  <link name="fore"><collision><geometry><cylinder radius="0.04" length="0.3"/></geometry></collision></link>
+  <joint name="base_joint" type="revolute"><parent link="base"/><child link="upper"/><axis xyz="0 0 1"/>
+    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="1" velocity="1"/></joint>
+  <joint name="elbow" type="revolute"><parent link="upper"/><child link="fore"/><origin xyz="0 0 0.4"/><axis xyz="0 1 0"/>
+    <limit lower="-2.5" upper="2.5" effort="1" velocity="1"/></joint>
+</robot>"#;
+        RobotModel::from_urdf_str(urdf, "arm.urdf", std::path::Path::new("."), &Default::default()).unwrap()
+    }
+
+    /// Whole turns move only the joints whose limits allow them, towards the reference, never
+    /// out of the limits; the pose is the same (FK checked).
+    #[test]
+    fn nearest_equivalent_moves_whole_turns_within_limits() {
+        use std::f64::consts::TAU;
+        let robot = two_turn_arm();
+        let q = [0.3 + TAU, 1.0];
+        let near = nearest_equivalent(&robot, &q, &[0.0, 1.0 - TAU]);
+        assert!((near[0] - 0.3).abs() < 1e-12, "{near:?}");
+        assert_eq!(near[1], 1.0, "a ±2.5 rad joint has one equivalent only");
+        // Near the upper limit the shift that stays inside is kept.
+        assert!((nearest_equivalent(&robot, &[-6.0, 0.0], &[6.2, 0.0])[0] - (TAU - 6.0)).abs() < 1e-12);
+        let (mut a, mut b) = (robot.new_poses(), robot.new_poses());
+        robot.fk(&q, &mut a).unwrap();
+        robot.fk(&near, &mut b).unwrap();
+        let tip = robot.link_index("fore").unwrap();
+        assert!((a.world_from_link(tip).translation.vector - b.world_from_link(tip).translation.vector).norm() < 1e-9);
+        // The built-in Fetch has no such joint: its solutions are left alone.
+        let fetch = RobotModel::fetch();
+        let qf = vec![0.1, 1.0, 0.5, 3.0, 1.0, -3.0, 1.0, 2.0];
+        assert_eq!(nearest_equivalent(&fetch, &qf, &[0.0; 8]), qf);
+    }
+
+    /// IK from a seed returns the solution a whole number of turns nearest the seed, whichever
+    /// restart found it (from 6.0 rad the first attempt runs into the +2π limit; the restarts
+    /// find 2.3 or 2.3 − 2π).
+    #[test]
+    fn ik_solutions_are_the_turn_nearest_the_seed() {
+        use std::f64::consts::TAU;
+        let robot = two_turn_arm();
+        let tip = robot.link_index("fore").unwrap();
+        let mut poses = robot.new_poses();
+        robot.fk(&[2.3, 0.8], &mut poses).unwrap();
+        let target = *poses.world_from_link(tip);
+        let start = [6.0, 0.0];
+        for seed in 0..20 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let out = solve_ik(&robot, tip, &target, None, Some(&start), &IkSettings::default(), &mut rng);
+            let q = out.q.expect("reachable");
+            for other in [q[0] - TAU, q[0] + TAU].into_iter().filter(|v| v.abs() <= TAU) {
+                assert!(
+                    (q[0] - start[0]).abs() <= (other - start[0]).abs(),
+                    "seed {seed}: {} is nearer {} than the returned {}",
+                    other,
+                    start[0],
+                    q[0]
+                );
+            }
+        }
+    }
 
     /// Reachable targets (FK of random configurations) must be solved to tolerance, and the
     /// solution's FK must hit the target (checked independently of the solver's own error).

@@ -24,6 +24,6 @@ pub use generator::{
     from_mbm, generate, least_risky_goal, link_clearance, nominal_scene, sense, state_risk_estimate,
     state_sphere_risks, GenerateOutcome, GeneratorSettings, GoalChoice, GoalSearch, StartKind,
 };
-pub use ik::{solve_ik, IkOutcome, IkSettings, IkStatus};
+pub use ik::{nearest_equivalent, solve_ik, IkOutcome, IkSettings, IkStatus};
 pub use primitives::{Obstacle, Pose, Primitive};
 pub use problem::{GoalPose, Problem, RobotSpec, SensedSphere, SensingModel};

@@ -120,10 +120,15 @@ pub struct SensedSphere {
 /// The IK target of the goal.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct GoalPose {
-    /// Tip link name.
+    /// Tip (tool) link name.
     pub link: String,
     /// Target pose of the link (base frame).
     pub pose: Pose,
+    /// The tool's approach direction in the link's frame: the planner's straight approach moves
+    /// the tip along it onto the goal. Absent: the robot's own (+x for the built-in Fetch, +z
+    /// for a URDF robot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub approach_axis: Option<[f64; 3]>,
 }
 
 /// A planning problem.
@@ -198,6 +203,16 @@ impl Problem {
         }
         if let Some(g) = &self.goal_pose {
             g.pose.validate(&format!("{context}: goal_pose"))?;
+            if let Some(a) = g.approach_axis {
+                let n = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if !(n.is_finite() && n > 1e-9) {
+                    return Err(field_err(
+                        context,
+                        "goal_pose.approach_axis",
+                        format!("{a:?} must be a non-zero finite vector"),
+                    ));
+                }
+            }
         }
         Ok(())
     }
