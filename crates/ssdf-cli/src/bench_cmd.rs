@@ -103,7 +103,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = crate::plan_cmd::CANDIDATES_DEFAULT)]
     candidates: usize,
     /// The proposed planner's candidates end with a straight approach of this length (m) along
-    /// the tip's +x axis in the goal's orientation; 0 = RRT-Connect straight to the goal.
+    /// the tool's approach axis (the problem's, else the robot's) in the goal's orientation; 0 = RRT-Connect straight to the goal.
     #[arg(long, default_value_t = crate::plan_cmd::APPROACH_DEFAULT_M)]
     approach: f64,
     /// Sphere radius inflation of the world the proposed planner's candidates are planned in

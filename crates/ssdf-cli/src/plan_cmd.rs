@@ -63,8 +63,8 @@ pub struct PlanArgs {
     candidates: usize,
     /// Length of the straight approach that ends each candidate (m; 0 = none, the paper).
     ///
-    /// Along the tip's +x axis in the goal's orientation: RRT-Connect plans to the pre-grasp
-    /// pose. Shortened where a joint limit or an obstacle ends the line (not below half), else
+    /// Along the tool's approach axis (`--approach-axis`) in the goal's orientation: RRT-Connect
+    /// plans to the pre-grasp pose. Shortened where a joint limit or an obstacle ends the line (not below half), else
     /// skipped; the path file's `approach_m` records the tip travel used.
     #[arg(long, default_value_t = APPROACH_DEFAULT_M, help_heading = "Candidates")]
     approach: f64,
