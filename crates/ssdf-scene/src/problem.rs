@@ -234,13 +234,22 @@ impl Problem {
         self.sensed_spheres.iter().map(|s| (s.centre, s.radius_m)).collect()
     }
 
-    /// Reads and validates a problem file.
+    /// Reads and validates a problem file. A relative URDF path or package root in it is
+    /// relative to the file's folder (not to the working directory).
     pub fn read(path: &Path) -> Result<Self, SceneError> {
         let p = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io { path: p.clone(), source })?;
-        let prob: Problem =
+        let mut prob: Problem =
             serde_json::from_str(&text).map_err(|e| SceneError::Parse { path: p.clone(), message: e.to_string() })?;
         prob.validate(&p)?;
+        if let RobotSpec::Urdf { path: urdf, package_root, .. } = &mut prob.robot {
+            let dir = path.parent().unwrap_or(Path::new(""));
+            for f in std::iter::once(urdf).chain(package_root.as_mut()) {
+                if f.is_relative() {
+                    *f = dir.join(&*f);
+                }
+            }
+        }
         Ok(prob)
     }
 

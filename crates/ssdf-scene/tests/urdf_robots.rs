@@ -1,7 +1,7 @@
-//! The Franka Panda and the UR5e from `../shared/robots` (URDFs expanded from their xacro): they
-//! load with their collision meshes, and IK on the UR5e's ±2π joints returns the solution a
-//! whole number of turns nearest the seed. Needs `../shared`; skipped with a printed reason
-//! when absent.
+//! URDF robots: the Franka Panda and the UR5e from `../shared/robots` (URDFs expanded from
+//! their xacro) load with their collision meshes, and IK on the UR5e's ±2π joints returns the
+//! solution a whole number of turns nearest the seed (these two need `../shared`; skipped with a
+//! printed reason when absent); a problem file's relative URDF path is relative to the file.
 
 use std::f64::consts::TAU;
 use std::io::Write as _;
@@ -89,4 +89,37 @@ fn ur5e_ik_returns_the_turn_nearest_the_seed() {
         }
     }
     assert!(checked >= 10, "only {checked} of 20 reachable targets solved");
+}
+
+/// A problem file's relative URDF path is relative to the file, not to the working directory
+/// (the test runs in the crate's folder; the problem and its URDF lie in a temporary one).
+#[test]
+fn a_problem_files_relative_urdf_path_is_relative_to_the_file() {
+    let dir = std::env::temp_dir().join(format!("ssdf-relative-urdf-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("robots")).unwrap();
+    let urdf = r#"<robot name="one"><link name="base"/><link name="arm"><collision><geometry><sphere radius="0.05"/></geometry></collision></link>
+  <joint name="j" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#;
+    std::fs::write(dir.join("robots/one.urdf"), urdf).unwrap();
+    let problem = ssdf_scene::Problem {
+        format: "ssdf-problem".into(),
+        version: 1,
+        name: "relative".into(),
+        source: "test".into(),
+        robot: ssdf_scene::RobotSpec::Urdf { path: "robots/one.urdf".into(), package_root: None, group: None },
+        world_from_base: ssdf_scene::Pose { position: [0.0; 3], orientation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+        noise_free: vec![],
+        sensing: ssdf_scene::SensingModel::Isotropic { sigma_m: 0.02 },
+        sensed_spheres: vec![],
+        true_geometry: vec![],
+        start: vec![0.0],
+        goal: vec![0.5],
+        goal_pose: None,
+    };
+    let file = dir.join("problem.json");
+    problem.write(&file).unwrap();
+    assert!(!std::path::Path::new("robots/one.urdf").exists(), "the working directory must not hold it");
+    let back = ssdf_scene::Problem::read(&file).unwrap();
+    let robot = back.robot.load().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(robot.dof(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
 }
