@@ -28,6 +28,10 @@ pub struct DatasetArgs {
     /// |Q|: random configurations.
     #[arg(long, default_value_t = 3000)]
     configs: usize,
+    /// The box the uniform points are drawn in, X0,Y0,Z0,X1,Y1,Z1 (m, base frame; default: the
+    /// paper's box for the built-in Fetch, a URDF robot's reach plus 0.3 m otherwise).
+    #[arg(long, value_name = "X0,Y0,Z0,X1,Y1,Z1", value_parser = parse_box, allow_hyphen_values = true)]
+    workspace: Option<[f64; 6]>,
     /// |P_R|: uniform workspace points per configuration.
     #[arg(long, default_value_t = 500)]
     random: usize,
@@ -146,6 +150,21 @@ pub(crate) fn parse_link_value<T: std::str::FromStr>(
     Ok((name.trim().to_string(), v))
 }
 
+/// `X0,Y0,Z0,X1,Y1,Z1` → a box with finite corners, min < max on every axis.
+fn parse_box(text: &str) -> std::result::Result<[f64; 6], String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    match v[..] {
+        [a, b, c, d, e, f] if v.iter().all(|x| x.is_finite() && x.abs() <= 1e3) && a < d && b < e && c < f => {
+            Ok([a, b, c, d, e, f])
+        }
+        _ => Err(format!("'{text}': six finite numbers X0,Y0,Z0,X1,Y1,Z1 (|v| ≤ 1000 m) with min < max on each axis")),
+    }
+}
+
 /// Runs `ssdf dataset`.
 pub fn run(a: DatasetArgs) -> Result<()> {
     let model = a.robot.load()?;
@@ -164,6 +183,21 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         focus_jitter: a.focus_jitter,
         ..Default::default()
     };
+    if let Some(w) = &a.workspace {
+        (settings.workspace_min_m, settings.workspace_max_m) = ([w[0], w[1], w[2]], [w[3], w[4], w[5]]);
+    } else if a.robot.urdf.is_some() {
+        // A URDF robot's uniform points fill its own reach (the built-in Fetch keeps the paper's box).
+        (settings.workspace_min_m, settings.workspace_max_m) = ssdf_model::reach_box(&model, 2000, 0.3, a.seed);
+    }
+    eprintln!(
+        "uniform points in [{:.2}, {:.2}] × [{:.2}, {:.2}] × [{:.2}, {:.2}] m (base frame)",
+        settings.workspace_min_m[0],
+        settings.workspace_max_m[0],
+        settings.workspace_min_m[1],
+        settings.workspace_max_m[1],
+        settings.workspace_min_m[2],
+        settings.workspace_max_m[2]
+    );
     if !a.focus_configs.is_empty() {
         let names = model.group_joint_names();
         settings.focus_configurations = read_focus(&a.focus_configs, &names)?;

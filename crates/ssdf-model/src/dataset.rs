@@ -562,5 +562,35 @@ pub fn noisy_statistics(true_d: f64, sigma_m: f64, n: usize, rng: &mut impl Rng)
     (true_d + sigma_m * z / nf.sqrt(), sigma_m * sigma_m * chi2 / nf)
 }
 
+/// The box (base frame, m) that every collision shape of `robot` stays in over its planning
+/// group's range, plus `margin_m`: each shape's bounding sphere at `samples` random
+/// configurations (seeded by `seed`). The uniform points of a URDF robot's dataset are drawn in
+/// it (the built-in Fetch keeps the paper's box).
+pub fn reach_box(robot: &RobotModel, samples: usize, margin_m: f64, seed: u64) -> ([f64; 3], [f64; 3]) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    let mut poses = robot.new_poses();
+    let mut q = vec![0.0; robot.dof()];
+    for k in 0..samples.max(1) {
+        if k > 0 {
+            robot.sample_configuration(&mut rng, &mut q);
+        }
+        robot.fk_unchecked(&q, &mut poses);
+        for (l, link) in robot.links().iter().enumerate() {
+            for (c, shape) in poses.shape_centres_in_world(l).iter().zip(&link.shapes) {
+                let r = shape.bounding_sphere_in_link().1;
+                for a in 0..3 {
+                    lo[a] = lo[a].min(c[a] - r);
+                    hi[a] = hi[a].max(c[a] + r);
+                }
+            }
+        }
+    }
+    if !lo[0].is_finite() {
+        return ([-margin_m; 3], [margin_m; 3]);
+    }
+    (lo.map(|v| v - margin_m), hi.map(|v| v + margin_m))
+}
+
 #[cfg(test)]
 mod tests;

@@ -27,7 +27,7 @@ pub mod mlp;
 pub mod train;
 mod weights;
 
-pub use dataset::{Dataset, DatasetHeader, DatasetSettings, FocusRecord};
+pub use dataset::{reach_box, Dataset, DatasetHeader, DatasetSettings, FocusRecord};
 pub use error::ModelError;
 pub use eval::{evaluate, EvalReport, EvalSettings, LinkEval};
 pub use infer::{shipped_model_dir, DistanceEval, DistanceModel, NeuralSdf, PairGradients, MAX_PLANNING_VAL_MAE_M};

@@ -265,3 +265,36 @@ fn noisy_statistics_have_the_law_of_n_samples() {
         assert!((v_var / v_var_want - 1.0).abs() < 0.06, "n {n}: Var v {v_var} vs {v_var_want}");
     }
 }
+
+/// The reach box of a one-joint arm (a 5 cm sphere 0.5 m out, turning about z through ±π/2)
+/// against its analytic extent, and the built-in Fetch's against every shape at other random
+/// configurations than the ones it was built from.
+#[test]
+fn reach_box_covers_the_robot_and_no_more_than_its_reach() {
+    let urdf = r#"<robot name="one"><link name="base"/><link name="arm"><collision><origin xyz="0.5 0 0"/><geometry><sphere radius="0.05"/></geometry></collision></link>
+  <joint name="j" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/><limit lower="-1.5707963" upper="1.5707963" effort="1" velocity="1"/></joint></robot>"#;
+    let arm = RobotModel::from_urdf_str(urdf, "one.urdf", std::path::Path::new("."), &Default::default()).unwrap();
+    let (lo, hi) = reach_box(&arm, 4000, 0.1, 0);
+    // x ∈ [−0.05, 0.55], y ∈ [−0.55, 0.55], z ∈ [−0.05, 0.05], each widened by the 0.1 m margin.
+    let want_lo = [-0.15, -0.65, -0.15];
+    let want_hi = [0.65, 0.65, 0.15];
+    for a in 0..3 {
+        assert!((lo[a] - want_lo[a]).abs() < 0.01 && (hi[a] - want_hi[a]).abs() < 0.01, "axis {a}: {lo:?} {hi:?}");
+    }
+    let fetch = RobotModel::fetch();
+    let (lo, hi) = reach_box(&fetch, 2000, 0.05, 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let (mut q, mut poses) = (vec![0.0; fetch.dof()], fetch.new_poses());
+    for _ in 0..200 {
+        fetch.sample_configuration(&mut rng, &mut q);
+        fetch.fk_unchecked(&q, &mut poses);
+        for (l, link) in fetch.links().iter().enumerate() {
+            for (c, shape) in poses.shape_centres_in_world(l).iter().zip(&link.shapes) {
+                let r = shape.bounding_sphere_in_link().1;
+                for a in 0..3 {
+                    assert!(c[a] - r >= lo[a] && c[a] + r <= hi[a], "link {} leaves the box on axis {a}", link.name);
+                }
+            }
+        }
+    }
+}
