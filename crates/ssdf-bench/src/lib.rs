@@ -95,7 +95,7 @@ pub struct BenchSettings {
     #[serde(default)]
     pub candidate_inflation: f64,
     /// Settle the proposed planner's risk ledger with the robot's exact geometry and the
-    /// problem's σ instead of the model (`ssdf_plan::AlgRun::certifier`): the model still
+    /// problem's σ instead of the model (`ssdf_plan::PlanScene::certifier`): the model still
     /// chooses the steps, the budgeted and reported bound no longer depends on its errors
     /// (false = the model does both, the paper).
     #[serde(default)]

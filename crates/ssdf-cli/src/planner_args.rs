@@ -243,7 +243,7 @@ pub fn parse_axis(text: &str) -> std::result::Result<[f64; 3], String> {
         .collect::<std::result::Result<_, _>>()
         .map_err(|e| format!("{e}"))?;
     match v[..] {
-        [x, y, z] if [x, y, z].iter().all(|c| c.is_finite()) && x * x + y * y + z * z > 1e-18 => Ok([x, y, z]),
+        [x, y, z] if ssdf_robot::unit_axis([x, y, z]).is_some() => Ok([x, y, z]),
         _ => Err(format!("'{text}': three finite numbers X,Y,Z, not all zero")),
     }
 }

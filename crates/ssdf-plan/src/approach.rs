@@ -69,8 +69,7 @@ impl ApproachSettings {
         check(self.step_m.is_finite() && self.step_m > 0.0, "approach.step_m", || {
             format!("must be > 0, got {}", self.step_m)
         })?;
-        let n = self.axis_in_tip.iter().map(|v| v * v).sum::<f64>().sqrt();
-        check(n.is_finite() && n > 1e-9, "approach.axis_in_tip", || {
+        check(ssdf_robot::unit_axis(self.axis_in_tip).is_some(), "approach.axis_in_tip", || {
             format!("must be a non-zero finite vector, got {:?}", self.axis_in_tip)
         })?;
         check(self.max_joint_jump.is_finite() && self.max_joint_jump > 0.0, "approach.max_joint_jump", || {

@@ -187,8 +187,9 @@ impl PlannerConfig {
             format!("must be > 0 rad, got {}", self.rrt.range)
         })?;
         if let Some(a) = self.approach_axis {
-            let n = a.iter().map(|v| v * v).sum::<f64>().sqrt();
-            check(n.is_finite() && n > 1e-9, "approach_axis", || format!("{a:?} must be a non-zero finite vector"))?;
+            check(ssdf_robot::unit_axis(a).is_some(), "approach_axis", || {
+                format!("{a:?} must be a non-zero finite vector")
+            })?;
         }
         check(self.rrt.time_limit_s.is_finite() && self.rrt.time_limit_s > 0.0, "rrt.time_limit_s", || {
             format!("must be > 0 s, got {}", self.rrt.time_limit_s)
@@ -444,12 +445,12 @@ impl SafePlanner {
                 p.name
             )));
         };
+        // Each source was checked non-zero and finite (config, problem, robot).
         let axis = c
             .approach_axis
             .or_else(|| p.goal_pose.as_ref().and_then(|g| g.approach_axis))
+            .and_then(ssdf_robot::unit_axis)
             .unwrap_or_else(|| robot.approach_axis_in_tip());
-        let n = axis.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let axis = axis.map(|v| v / n);
         r.tool_link = Some(robot.links()[tip].name.clone());
         r.approach_axis = Some(axis);
         let mut poses = robot.new_poses();

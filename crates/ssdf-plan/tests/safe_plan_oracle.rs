@@ -388,7 +388,7 @@ oracle_double!(
     |out| out.mean.iter_mut().for_each(|m| *m += 0.03)
 );
 
-/// A certifier (`AlgRun::certifier`): planning with a model that overstates every distance by 3 cm
+/// A certifier (`PlanScene::certifier`): planning with a model that overstates every distance by 3 cm
 /// (1.5 σ) yields a bound far below the path's Monte-Carlo risk; the same model certified by
 /// the exact geometry returns a path whose bound covers its Monte-Carlo risk (an independent
 /// estimate) and stays within Δ.

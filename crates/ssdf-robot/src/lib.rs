@@ -30,7 +30,7 @@ pub use clearance::ClearanceField;
 pub use error::RobotError;
 pub use geometry::{CollisionShape, ConvexHull, Geometry};
 pub use model::{
-    Joint, JointKind, JointLimits, JointSummary, Link, LinkPoses, LinkSummary, RobotModel, RobotSummary,
+    unit_axis, Joint, JointKind, JointLimits, JointSummary, Link, LinkPoses, LinkSummary, RobotModel, RobotSummary,
     SelfCollisionReport, MAX_CONTINUOUS_RAD,
 };
 pub use urdf::UrdfOptions;

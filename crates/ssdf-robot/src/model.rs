@@ -174,6 +174,13 @@ pub struct RobotModel {
     pub(crate) static_fields: Vec<Option<(ClearanceField, Point3<f64>)>>,
 }
 
+/// `axis` normalised, or `None` when it is not a finite vector of length above 1e-9 (the one
+/// check of every approach axis: the robot's, a problem's, a planner setting's, a CLI flag's).
+pub fn unit_axis(axis: [f64; 3]) -> Option<[f64; 3]> {
+    let n = axis.iter().map(|v| v * v).sum::<f64>().sqrt();
+    (n.is_finite() && n > 1e-9).then(|| axis.map(|v| v / n))
+}
+
 /// Cap of the static links' clearance fields (m): a moving link's bounding sphere up to this
 /// radius is cleared of a static link by one lookup.
 const STATIC_FIELD_CAP_M: f64 = 0.2;
@@ -475,14 +482,10 @@ impl RobotModel {
     /// Sets the tool's approach direction in the tip link's frame (normalised; a zero or
     /// non-finite vector is an error).
     pub fn with_approach_axis(mut self, axis_in_tip: [f64; 3]) -> Result<Self, RobotError> {
-        let n = axis_in_tip.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if !(n.is_finite() && n > 1e-9) {
-            return Err(RobotError::BadNumber {
-                context: "approach axis".into(),
-                message: format!("{axis_in_tip:?} must be a non-zero finite vector"),
-            });
-        }
-        self.approach_axis_in_tip = axis_in_tip.map(|v| v / n);
+        self.approach_axis_in_tip = unit_axis(axis_in_tip).ok_or_else(|| RobotError::BadNumber {
+            context: "approach axis".into(),
+            message: format!("{axis_in_tip:?} must be a non-zero finite vector"),
+        })?;
         Ok(self)
     }
 

@@ -204,8 +204,7 @@ impl Problem {
         if let Some(g) = &self.goal_pose {
             g.pose.validate(&format!("{context}: goal_pose"))?;
             if let Some(a) = g.approach_axis {
-                let n = a.iter().map(|v| v * v).sum::<f64>().sqrt();
-                if !(n.is_finite() && n > 1e-9) {
+                if ssdf_robot::unit_axis(a).is_none() {
                     return Err(field_err(
                         context,
                         "goal_pose.approach_axis",
